@@ -8,8 +8,10 @@ Drawing: :func:`plot_block_diagram`. Figures of the paper: :mod:`pmctl.figures`.
 Coefficients: :data:`TABLE1`. All quantities in SI units.
 """
 
+from .coefficient_files import CoefficientSet, load_coefficients, save_coefficients
 from .coefficients import (
     COEFFICIENT_KEYS,
+    COEFFICIENT_UNITS,
     TABLE1,
     TABLE1_PRINTED,
     resolve_coefficients,
@@ -33,15 +35,18 @@ __version__ = "0.1.0"
 
 __all__ = [
     "COEFFICIENT_KEYS",
+    "COEFFICIENT_UNITS",
     "CONTROLLERS",
     "METRIC_UNITS",
     "SOLVER_DEFAULTS",
     "TABLE1",
     "TABLE1_PRINTED",
+    "CoefficientSet",
     "SimulationError",
     "block_edges",
     "closed_loop",
     "friction",
+    "load_coefficients",
     "lugre_friction",
     "metrics",
     "muscle_plant",
@@ -54,6 +59,7 @@ __all__ = [
     "reference",
     "resolve_coefficients",
     "rest_state",
+    "save_coefficients",
     "signal",
     "simulate",
     "spring_breakpoint",

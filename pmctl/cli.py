@@ -8,7 +8,7 @@ import sys
 
 from matplotlib.figure import Figure
 
-from .coefficients import TABLE1
+from .coefficient_files import coefficients_argument
 from .loops import CONTROLLERS
 from .metrics import METRIC_UNITS, metrics
 from .report import ALL_FIGURES, write_figures
@@ -50,8 +50,11 @@ def _parser():
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = commands.add_parser("simulate", help="simulate one loop and print its metrics")
     run.add_argument("--controller", choices=CONTROLLERS, default="pbcndo")
-    run.add_argument("--plant", choices=list(TABLE1), default="C",
-                     help="coefficient set of the simulated muscle (controller uses C)")
+    run.add_argument("--coeffs", default="C", metavar="C|C1|C2|FILE",
+                     help="nominal coefficient set of the controller and observer: a Table 1 "
+                     "preset or a JSON file from 'pmctl identify' (default C)")
+    run.add_argument("--plant", default=None, metavar="C|C1|C2|FILE",
+                     help="coefficient set of the simulated muscle (default: --coeffs)")
     run.add_argument("--mass", type=float, default=3.0, help="mass M [kg] (default 3)")
     run.add_argument("--coulomb", type=float, default=10.0, help="Coulomb friction [N]")
     run.add_argument("--viscous", type=float, default=0.0, help="viscous friction [N s/m]")
@@ -120,12 +123,14 @@ def main(argv=None):
         return _figures(args)
     if args.command == "montecarlo":
         return _montecarlo(args)
-    settings = {"controller": args.controller, "plant": args.plant, "mass": args.mass,
-                "coulomb": args.coulomb, "viscous": args.viscous, "eta_gain": args.eta_gain,
-                "t_end": args.t_end, "t_from": args.t_from}
+    args.plant = args.coeffs if args.plant is None else args.plant
+    settings = {"controller": args.controller, "coeffs": args.coeffs, "plant": args.plant,
+                "mass": args.mass, "coulomb": args.coulomb, "viscous": args.viscous,
+                "eta_gain": args.eta_gain, "t_end": args.t_end, "t_from": args.t_from}
     try:
-        loop = paper_loop(args.controller, args.plant, mass=args.mass, coulomb=args.coulomb,
-                          viscous=args.viscous, eta_gain=args.eta_gain)
+        loop = paper_loop(args.controller, coefficients_argument(args.plant, "--plant"),
+                          mass=args.mass, coulomb=args.coulomb, viscous=args.viscous,
+                          eta_gain=args.eta_gain, coeffs=coefficients_argument(args.coeffs))
         resp = simulate(loop, T=args.t_end)
         result = metrics(resp, t_from=args.t_from)
         if args.plot:

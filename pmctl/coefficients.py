@@ -24,7 +24,9 @@ key       unit          meaning
 
 The two spring rows of Table 1, ``Km`` and ``Kn``, are the two pieces of one
 continuous piecewise-linear spring law K(P); they meet at the breakpoint
-P* = (Km0 - Kn0) / (Kn1 - Km1), about 224.8 kPa for every set.
+P* = (Km0 - Kn0) / (Kn1 - Km1), about 224.8 kPa for every set. Another muscle
+may need one line only: a set whose two lines are equal (Km0 = Kn0, Km1 = Kn1)
+is a one-range law with no breakpoint, valid wherever a set is.
 
 ``C1`` and ``C2`` are defined by the paper as 0.9 C and 1.1 C, and are built
 that way here. The printed table rounds them, and its C2 entry of ``B0d``
@@ -38,10 +40,13 @@ import math
 from collections.abc import Mapping
 from types import MappingProxyType
 
+import numpy as np
+
 from ._vector import any_true
 
 __all__ = [
     "COEFFICIENT_KEYS",
+    "COEFFICIENT_UNITS",
     "TABLE1",
     "TABLE1_PRINTED",
     "resolve_coefficients",
@@ -50,6 +55,12 @@ __all__ = [
 
 #: The keys of a coefficient mapping, in the order of Table 1.
 COEFFICIENT_KEYS = ("F0", "F1", "Km0", "Km1", "Kn0", "Kn1", "B0i", "B1i", "B0d", "B1d")
+
+#: SI unit of each coefficient (the table above).
+COEFFICIENT_UNITS: Mapping[str, str] = MappingProxyType({
+    "F0": "N", "F1": "N/Pa", "Km0": "N/m", "Km1": "N/(m Pa)", "Kn0": "N/m", "Kn1": "N/(m Pa)",
+    "B0i": "N s/m", "B1i": "N s/(m Pa)", "B0d": "N s/m", "B1d": "N s/(m Pa)",
+})
 
 _C = {
     "F0": -1.0336e2,
@@ -117,7 +128,7 @@ def resolve_coefficients(coeffs: str | Mapping[str, float]) -> dict[str, float]:
     ------
     ValueError
         For an unknown preset, a missing or extra key, a non-finite value, or
-        spring lines that do not cross (Km1 = Kn1).
+        two distinct parallel spring lines (Km1 = Kn1 but Km0 != Kn0).
 
     Examples
     --------
@@ -171,25 +182,35 @@ def spring_breakpoint(coeffs: Mapping[str, float]) -> float:
 
     Returns
     -------
-    float
+    float or array
         P* = (Km0 - Kn0) / (Kn1 - Km1) in Pa. Below P* the spring law uses
         ``Km0 + Km1 P``, from P* up ``Kn0 + Kn1 P``; both give the same K at P*.
+        A one-range spring law (the two lines equal, Km0 = Kn0 and Km1 = Kn1)
+        has no breakpoint: P* = inf, and the ``Km`` line holds at every pressure.
 
     Raises
     ------
     ValueError
-        If Km1 = Kn1 (parallel lines never meet).
+        If Km1 = Kn1 while Km0 != Kn0 (two distinct parallel lines never meet).
 
     Examples
     --------
     >>> from pmctl import TABLE1, spring_breakpoint
     >>> round(spring_breakpoint(TABLE1["C"]) / 1e3, 1)
     224.8
+    >>> spring_breakpoint({"Km0": 2e3, "Km1": 1e-3, "Kn0": 2e3, "Kn1": 1e-3})
+    inf
     """
     slope_gap = coeffs["Kn1"] - coeffs["Km1"]
-    if any_true(slope_gap == 0.0):
+    offset_gap = coeffs["Km0"] - coeffs["Kn0"]
+    parallel = slope_gap == 0.0
+    one_range = parallel & (offset_gap == 0.0)
+    if any_true(parallel & ~one_range):
         raise ValueError(
-            "spring coefficients Km1 and Kn1 must differ: the two spring lines "
-            "of Table 1 must cross at a breakpoint pressure P*"
+            "spring coefficients Km1 and Kn1 must differ unless the two spring lines are "
+            "equal (Km0 = Kn0 and Km1 = Kn1, a one-range law): two distinct parallel lines "
+            "never meet at a breakpoint pressure P*"
         )
-    return (coeffs["Km0"] - coeffs["Kn0"]) / slope_gap
+    if np.ndim(slope_gap) == 0:
+        return math.inf if one_range else offset_gap / slope_gap
+    return np.where(one_range, np.inf, offset_gap / np.where(parallel, 1.0, slope_gap))

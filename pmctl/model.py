@@ -31,6 +31,8 @@ w = (1 + tanh(P' / p_rate_blend)) / 2. ``damping="inflation"`` or
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._vector import any_true, select, tanh
@@ -61,7 +63,8 @@ def spring_coefficients(P, coeffs):
     Returns
     -------
     K0, K1 : float or array
-        ``Km0, Km1`` where P < P*, ``Kn0, Kn1`` where P >= P* (eq. 13).
+        ``Km0, Km1`` where P < P*, ``Kn0, Kn1`` where P >= P* (eq. 13); a
+        one-range law (equal lines, P* = inf) is ``Km0, Km1`` everywhere.
     """
     low = P < spring_breakpoint(coeffs)
     return (select(low, coeffs["Km0"], coeffs["Kn0"]), select(low, coeffs["Km1"], coeffs["Kn1"]))
@@ -169,8 +172,12 @@ def pressure_for_net_force(force, x, v, coeffs, *, rule="velocity", v_blend=1e-3
     """
     p_star = spring_breakpoint(coeffs)
     B0, B1 = damping_coefficients(v, coeffs, rule, v_blend)
-    k_star = coeffs["Km0"] + coeffs["Km1"] * p_star        # both branches agree at P*
-    low = force < coeffs["F0"] + coeffs["F1"] * p_star - (B0 + B1 * p_star) * v - k_star * x
+    # a one-range law (P* = inf) is all Km branch; elsewhere both branches agree at P*
+    one_range = p_star == math.inf
+    p_at = select(one_range, 0.0, p_star)
+    k_star = coeffs["Km0"] + coeffs["Km1"] * p_at
+    low = one_range | (force < coeffs["F0"] + coeffs["F1"] * p_at - (B0 + B1 * p_at) * v
+                       - k_star * x)
     K0 = select(low, coeffs["Km0"], coeffs["Kn0"])
     K1 = select(low, coeffs["Km1"], coeffs["Kn1"])
     H1 = coeffs["F1"] - B1 * v - K1 * x

@@ -20,13 +20,13 @@ PERIOD = 2.0 * math.pi / (0.5 * math.pi)
 
 
 def paper_loop(controller="pbcndo", plant="C2", *, mass=3.0, coulomb=10.0, viscous=0.0,
-               eta_gain=50.0, pid_gains=None):
+               eta_gain=50.0, pid_gains=None, coeffs="C"):
     """The loop of section 5: controller and observer on C, muscle on ``plant``.
 
     Parameters
     ----------
     controller : {"pbcndo", "pbc", "pid"}, default "pbcndo"
-        Controller; PBC, NDO and the PID feedforward use the nominal set C.
+        Controller; PBC, NDO and the PID feedforward use the nominal set ``coeffs``.
     plant : {"C", "C1", "C2"} or mapping, default "C2"
         Coefficient set of the simulated muscle.
     mass : float, default 3.0
@@ -37,6 +37,9 @@ def paper_loop(controller="pbcndo", plant="C2", *, mass=3.0, coulomb=10.0, visco
         PBC damping injection gain [N s/m] (not used by the PID).
     pid_gains : mapping, optional
         ``{"kp", "ki", "kd"}`` for the PID; default :func:`~pmctl.pid_controller`'s.
+    coeffs : {"C", "C1", "C2"} or mapping, default "C"
+        Nominal coefficient set of the controller, observer and feedforward
+        (the paper's C; a set fitted with :mod:`pmctl.identify` for another muscle).
 
     Returns
     -------
@@ -54,10 +57,10 @@ def paper_loop(controller="pbcndo", plant="C2", *, mass=3.0, coulomb=10.0, visco
     plant_block = muscle_plant(plant, M=mass)
     disturbance = friction(coulomb, viscous)
     if controller == "pid":
-        block, observer = pid_controller(**(pid_gains or {}), M=mass), None
+        block, observer = pid_controller(**(pid_gains or {}), coeffs=coeffs, M=mass), None
     else:
-        block = pbc_controller("C", M=mass, eta_gain=eta_gain)
-        observer = ndo("C", M=mass) if controller == "pbcndo" else None
+        block = pbc_controller(coeffs, M=mass, eta_gain=eta_gain)
+        observer = ndo(coeffs, M=mass) if controller == "pbcndo" else None
     return closed_loop(block, plant=plant_block, observer=observer, disturbance=disturbance)
 
 

@@ -35,7 +35,7 @@ def test_table_output_and_plot(tmp_path, capsys):
     (["--coulomb", "-2"], "friction.coulomb (Coulomb friction) must be >= 0 N, got -2.0"),
     (["--eta-gain", "nan"], "pbc.eta_gain (damping injection gain eta_gain) must be >= 0"),
     (["--t-end", "0"], "end time T must be a finite number > 0 s"),
-    (["--plant", "C3"], "argument --plant: invalid choice: 'C3'"),
+    (["--plant", "C3"], "--plant must be one of C, C1, C2 or a coefficient JSON file"),
     (["--mass", "heavy"], "argument --mass: invalid float value: 'heavy'"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
