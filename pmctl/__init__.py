@@ -20,7 +20,7 @@ from .coefficients import (
 from .diagram import block_edges, plot_block_diagram
 from .friction import friction
 from .friction_models import lugre_friction, stribeck_friction
-from .loops import CONTROLLERS, closed_loop, tracking_error
+from .loops import CONTROLLERS, closed_loop, controller_blocks, tracking_error
 from .metrics import METRIC_UNITS, metrics
 from .observer import ndo
 from .pbc import pbc_controller
@@ -45,6 +45,7 @@ __all__ = [
     "SimulationError",
     "block_edges",
     "closed_loop",
+    "controller_blocks",
     "friction",
     "load_coefficients",
     "lugre_friction",

@@ -93,6 +93,10 @@ class BlockInfo:
     elementwise : bool
         Whether the block's functions also work on arrays of many times or
         members (False for a block that wraps a user function).
+    gains : tuple of str
+        The local names of the design parameters a user tunes (``eta_gain``,
+        ``kp``, ``c2``, ...), as opposed to the nominal model and limits; what a
+        tuner searches over and an interactive tool shows as sliders.
     """
 
     name: str
@@ -102,8 +106,12 @@ class BlockInfo:
     rest_state: Callable[[Mapping[str, float], Mapping[str, float]], list] | None = None
     feedthrough: bool | tuple = True
     elementwise: bool = True
+    gains: tuple = ()
 
     def __post_init__(self):
+        unknown = [g for g in self.gains if g not in self.bounds]
+        if unknown:
+            raise ValueError(f"gains {unknown} of block {self.name!r} have no bound")
         # (local name, prefixed key) pairs, built once: local() runs at every evaluation
         object.__setattr__(self, "_pairs", tuple((k, self.key(k)) for k in self.bounds))
         object.__setattr__(self, "_last", (None, None))

@@ -13,10 +13,67 @@ from .pid import pid_controller
 from .plant import muscle_plant
 from .reference import reference as reference_block
 
-__all__ = ["CONTROLLERS", "closed_loop", "tracking_error"]
+__all__ = ["CONTROLLERS", "closed_loop", "controller_blocks", "tracking_error"]
 
-#: Controller names that :func:`closed_loop` builds itself.
-CONTROLLERS = ("pbc", "pbcndo", "pid")
+
+def _pbc(coeffs, M, g):
+    return pbc_controller(coeffs, M=M, g=g), None
+
+
+def _pbcndo(coeffs, M, g):
+    return pbc_controller(coeffs, M=M, g=g), ndo(coeffs, M=M, g=g)
+
+
+def _pid(coeffs, M, g):
+    return pid_controller(coeffs=coeffs, M=M, g=g), None
+
+
+#: What each controller name stands for: ``name -> builder(coeffs, M, g)`` returning
+#: ``(controller block, observer block or None)`` with the default gains.
+_BUILDERS = {"pbc": _pbc, "pbcndo": _pbcndo, "pid": _pid}
+
+#: Controller names that :func:`closed_loop` and :func:`controller_blocks` build.
+CONTROLLERS = tuple(_BUILDERS)
+
+
+def controller_blocks(controller="pbcndo", coeffs="C", *, M=3.0, g=9.81):
+    """The controller block, and its observer, that a controller name stands for.
+
+    Parameters
+    ----------
+    controller : str, default "pbcndo"
+        One of :data:`CONTROLLERS`.
+    coeffs : str or mapping, default "C"
+        Nominal coefficient set of the controller and observer.
+    M : float, default 3.0
+        Nominal mass [kg], > 0.
+    g : float, default 9.81
+        Gravitational acceleration [m/s^2], >= 0.
+
+    Returns
+    -------
+    controller : control.NonlinearIOSystem
+        The controller with its default gains (output ``P``).
+    observer : control.NonlinearIOSystem or None
+        Its disturbance observer (output ``d_hat``), or None.
+
+    Notes
+    -----
+    The gains are block parameters: change them per run with
+    ``params={"pbc.eta_gain": 500.0}``. Each block lists its design gains in
+    ``block.pmctl_block.gains``.
+
+    Examples
+    --------
+    >>> from pmctl import controller_blocks
+    >>> pbc, observer = controller_blocks("pbcndo", "C", M=3.0)
+    >>> pbc.name, observer.name, pbc.pmctl_block.gains
+    ('pbc', 'ndo', ('eta_gain', 'slope', 'stiffness'))
+    """
+    if controller not in _BUILDERS:
+        raise ValueError(f"controller must be one of {', '.join(map(repr, CONTROLLERS))}, "
+                         f"got {controller!r}")
+    return _BUILDERS[controller](coeffs, M, g)
 
 
 def tracking_error(name="error"):
@@ -148,9 +205,8 @@ def closed_loop(controller="pbcndo", *, plant=None, observer=None, disturbance=N
                 f"controller must be one of {', '.join(map(repr, CONTROLLERS))} or a block, "
                 f"got {controller!r}"
             )
-        if observer is None and controller == "pbcndo":
-            observer = ndo()
-        controller = pid_controller() if controller == "pid" else pbc_controller()
+        controller, default_observer = controller_blocks(controller)
+        observer = default_observer if observer is None else observer
     plant = muscle_plant() if plant is None else plant
     disturbance = friction() if disturbance is None else disturbance
     reference = reference_block() if reference is None else reference

@@ -101,6 +101,7 @@ def pbc_controller(coeffs="C", *, M=3.0, g=9.81, eta_gain=50.0, slope=1.0, stiff
                 "stiffness": Bound("error stiffness", "N/m", lower=0.0, lower_open=True),
                 **PRESSURE_BOUNDS, "v_blend": BLEND_BOUND},
         relations=_relations,
+        gains=("eta_gain", "slope", "stiffness"),
     )
 
     def outfcn(t, state, u, params):
