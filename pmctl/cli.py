@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 
 from matplotlib.figure import Figure
 
+from ._cli import Parser as _Parser
+from ._cli import fail as _fail
 from .coefficient_files import coefficients_argument
 from .loops import CONTROLLERS
 from .metrics import METRIC_UNITS, metrics
@@ -15,14 +18,12 @@ from .report import ALL_FIGURES, write_figures
 from .scenarios import paper_loop
 from .simulate import signal, simulate
 
-__all__ = ["main"]
+__all__ = ["COMMAND_MODULES", "main"]
 
-
-class _Parser(argparse.ArgumentParser):
-    """Argument parser whose usage errors are one line on stderr and exit code 2."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message}\n")
+#: Modules that add a command: each has ``register(commands)``, which adds its parser to
+#: the ``commands`` sub-parsers with ``set_defaults(run=function)``; ``function(args)``
+#: returns the exit code. They import their heavy dependencies only when run.
+COMMAND_MODULES: tuple = ()
 
 
 def _plot(resp, path, title):
@@ -37,12 +38,6 @@ def _plot(resp, path, title):
     bottom.set_ylabel("error e = x - x_ref [mm]")
     bottom.set_xlabel("time [s]")
     fig.savefig(path)
-
-
-def _fail(exc):
-    """Report ``exc`` as one line on stderr; the exit code for bad input."""
-    print(f"pmctl: error: {exc}".splitlines()[0], file=sys.stderr)
-    return 2
 
 
 def _parser():
@@ -82,6 +77,8 @@ def _parser():
     mc.add_argument("--t-end", type=float, default=10.0, help="simulated time [s]")
     mc.add_argument("--out", required=True, metavar="CSV", help="table of members")
     mc.add_argument("--plot", metavar="FILE", help="histogram of RMS error per controller")
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).register(commands)
     return parser
 
 
@@ -119,6 +116,8 @@ def main(argv=None):
         0 on success, 2 on bad input (one line on stderr, no traceback).
     """
     args = _parser().parse_args(argv)
+    if hasattr(args, "run"):
+        return args.run(args)
     if args.command == "figures":
         return _figures(args)
     if args.command == "montecarlo":
