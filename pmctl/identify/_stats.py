@@ -1,0 +1,138 @@
+"""Least-squares statistics shared by the static and the dynamic fit."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+#: Correlation above which two fitted coefficients count as not separately identifiable
+#: (each straight line in P judged about the middle of its data's pressures).
+CORRELATION_LIMIT = 0.99
+
+
+class IdentifiabilityWarning(UserWarning):
+    """Two fitted coefficients are so correlated that the data cannot tell them apart."""
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """Values, standard errors, 95 % intervals and correlations of fitted parameters.
+
+    Parameters
+    ----------
+    names : tuple of str
+        Parameter names (coefficient keys, ``P_star``).
+    values : numpy.ndarray
+        Fitted values, in the SI unit of each.
+    covariance : numpy.ndarray
+        Their covariance matrix (inf on the diagonal for a parameter the data
+        do not depend on).
+    dof : int
+        Degrees of freedom of the residual, n - p (for Student's t).
+    """
+
+    names: tuple
+    values: np.ndarray
+    covariance: np.ndarray
+    dof: int
+
+    @property
+    def stderr(self) -> dict:
+        """Standard error of each parameter: ``{name: value}``."""
+        return dict(zip(self.names, np.sqrt(np.diag(self.covariance)), strict=True))
+
+    @property
+    def intervals(self) -> dict:
+        """95 % interval of each parameter: ``{name: (low, high)}`` (Student's t)."""
+        half = stats.t.ppf(0.975, max(self.dof, 1)) * np.sqrt(np.diag(self.covariance))
+        return {n: (v - h, v + h) for n, v, h in zip(self.names, self.values, half, strict=True)}
+
+    @property
+    def correlation(self) -> np.ndarray:
+        """Correlation matrix of the parameters (0 where a variance is infinite)."""
+        sd = np.sqrt(np.diag(self.covariance))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = self.covariance / np.outer(sd, sd)
+        corr[~np.isfinite(corr)] = 0.0
+        return corr
+
+
+def estimates(names, values, jacobian, residuals, *, keep=None, transform=None, s2=None,
+              extra=None) -> Estimates:
+    """Gauss-Newton covariance s^2 (J^T J)^-1 of a least-squares fit, optionally transformed.
+
+    ``jacobian`` is d(residual)/d(parameter) at the solution (n x p); the residual
+    variance s^2 = RSS / (n - p) unless given. ``extra`` (p x p) is added, for a
+    part of the residual that is not white (see :mod:`pmctl.identify.dynamic`).
+    ``keep`` selects the parameters to report (others, such as initial states, are
+    nuisance parameters that still count in n - p). ``transform`` = (names,
+    values, G) reports g(theta) with covariance G C G^T.
+    """
+    J = np.asarray(jacobian, float)
+    n, p = J.shape
+    dof = n - p
+    s2 = float(residuals @ residuals) / max(dof, 1) if s2 is None else float(s2)
+    # scale columns so that the inverse is well conditioned whatever the units; a
+    # parameter the residual does not depend on has no information: infinite variance
+    scale = np.linalg.norm(J, axis=0)
+    seen = scale > 0.0
+    cov = np.full((p, p), 0.0)
+    Js = J[:, seen] / scale[seen]
+    cov[np.ix_(seen, seen)] = (np.linalg.inv(Js.T @ Js) / np.outer(scale[seen], scale[seen])
+                               * s2)
+    cov[~seen, ~seen] = np.inf
+    if extra is not None:
+        cov = cov + extra
+    keep = np.arange(p) if keep is None else np.asarray(keep)
+    cov, values = cov[np.ix_(keep, keep)], np.asarray(values, float)[keep]
+    if transform is not None:
+        names, values, G = transform
+        cov = G @ cov @ G.T
+    return Estimates(tuple(names), np.asarray(values, float), cov, dof)
+
+
+#: Offset and gain of each straight line in P: (offset, gain) keys.
+LINES = (("F0", "F1"), ("Km0", "Km1"), ("Kn0", "Kn1"), ("B0i", "B1i"), ("B0d", "B1d"))
+
+
+def centred(est: Estimates, centres) -> Estimates:
+    """The same estimates with each line's offset moved to its centre pressure.
+
+    ``centres`` maps an offset key (``"Km0"``) to a pressure P_c [Pa]; the offset
+    X0 becomes X0 + X1 P_c, the line's value at P_c. An offset at P = 0, far from
+    the data, correlates with its gain only because of how the line is written.
+    """
+    G = np.eye(len(est.names))
+    index = {n: i for i, n in enumerate(est.names)}
+    for offset, gain in LINES:
+        if offset in index and gain in index and offset in centres:
+            G[index[offset], index[gain]] = centres[offset]
+    return Estimates(est.names, G @ est.values, G @ est.covariance @ G.T, est.dof)
+
+
+def warn_correlated(est: Estimates, centres=None, stacklevel=3) -> list:
+    """Warn once per pair of coefficients correlated beyond :data:`CORRELATION_LIMIT`.
+
+    Correlations are judged with each line written about its centre pressure
+    (:func:`centred`). Also warns about a coefficient the data do not depend on.
+    """
+    for name, var in zip(est.names, np.diag(est.covariance), strict=True):
+        if not np.isfinite(var):
+            warnings.warn(f"coefficient {name} has no effect on these data and cannot be "
+                          "identified from them (for a deflation coefficient: the data have "
+                          "no deflation; fix it or record more)", IdentifiabilityWarning,
+                          stacklevel=stacklevel)
+    judged = centred(est, centres or {})
+    corr = judged.correlation
+    pairs = [(est.names[i], est.names[j], corr[i, j]) for i in range(len(est.names))
+             for j in range(i + 1, len(est.names)) if abs(corr[i, j]) > CORRELATION_LIMIT]
+    for a, b, rho in pairs:
+        warnings.warn(f"coefficients {a} and {b} are not separately identifiable from these "
+                      f"data (correlation {rho:+.4f} with each line taken about the middle of "
+                      "its pressures); their intervals are wide together. Record over a wider "
+                      "pressure range, or fix one of them.",
+                      IdentifiabilityWarning, stacklevel=stacklevel)
+    return pairs

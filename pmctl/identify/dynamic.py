@@ -1,0 +1,447 @@
+r"""Dynamic identification: pressure and contraction records with a hanging mass give damping.
+
+Each record's measured pressure drives pmctl's own :func:`~pmctl.muscle_plant`
+(eq. 12-16, with the plant's inflation/deflation rule); the free coefficients,
+and each record's initial contraction and velocity, minimise the position
+residual
+
+.. math::
+
+    r_k = x_{model}(t_k; \theta) - x_{measured}(t_k)
+
+over all samples of all records, by ``scipy.optimize.least_squares``
+(trust-region reflective, with bounds), with a finite-difference Jacobian whose
+columns are simulated together with the current point
+(:mod:`pmctl.identify.replay`). Standard errors come from s^2 (J^T J)^-1 with
+s^2 = RSS / (n - p), 95 % intervals from Student's t.
+
+Pressure noise
+--------------
+A pressure sensor's white noise, replayed into the model, excites the loaded
+muscle's resonance: 1 kPa at 1 kHz moves the model of Table 1's muscle with
+3 kg by about 60 um RMS, six times a good position sensor's noise, and the
+residual is then neither white nor small. The measured pressure is therefore
+low-pass filtered (zero phase, Butterworth of order 8 applied forward and
+backward) at ``pressure_cutoff``, by default half the lowest natural frequency
+sqrt(K / M) / (2 pi) of the loaded muscle over the record's pressures. An
+excitation from :func:`~pmctl.identify.excitation` with a bandwidth under a
+tenth of that frequency passes unchanged; a record should start and end with
+the pressure held for a second or so (as :func:`~pmctl.identify.excitation`'s
+do), since the filter cannot know the pressure beyond the record's ends.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from matplotlib.figure import Figure
+from scipy.optimize import least_squares
+from scipy.signal import butter, sosfiltfilt
+
+from .._checks import check_damping
+from ..coefficient_files import CoefficientSet
+from ..coefficients import COEFFICIENT_KEYS, resolve_coefficients, spring_breakpoint
+from ..model import spring_coefficients
+from ._output_error import (
+    Problem,
+    covariance,
+    equation_error_start,
+    finite,
+    position_noise_level,
+    pressure_noise_level,
+    solve,
+)
+from ._stats import Estimates, warn_correlated
+from .data import read_measurements
+from .provenance import source_entry
+from .static import StaticFit
+
+__all__ = ["DEFAULT_FREE", "DynamicFit", "Validation", "fit_dynamic"]
+
+#: Coefficients :func:`fit_dynamic` fits unless told otherwise: the damping laws.
+DEFAULT_FREE = ("B0i", "B1i", "B0d", "B1d")
+
+@dataclass(frozen=True)
+class Validation:
+    """How well a fitted model predicts a record: residual RMS and max error [m].
+
+    Parameters
+    ----------
+    rms_error : float
+        RMS of predicted minus measured contraction [m].
+    max_abs_error : float
+        Largest absolute difference [m].
+    t : numpy.ndarray
+        Sample times [s].
+    x_measured, x_predicted : numpy.ndarray
+        Contraction [m] at ``t``.
+    """
+
+    rms_error: float
+    max_abs_error: float
+    t: np.ndarray = field(repr=False)
+    x_measured: np.ndarray = field(repr=False)
+    x_predicted: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class DynamicFit:
+    """Outcome of :func:`fit_dynamic`.
+
+    Parameters
+    ----------
+    coeffs : CoefficientSet
+        All ten coefficients: the fitted ones and those held fixed.
+    estimates : Estimates
+        The free coefficients with ``stderr``, ``intervals`` (95 %) and
+        ``correlation``.
+    residual_rms : float
+        RMS position residual over all records [m].
+    record_rms : tuple of float
+        RMS position residual of each record [m].
+    initial_states : tuple of tuple
+        Fitted (x0 [m], v0 [m/s]) of each record.
+    pressure_cutoff : float or None
+        Cutoff [Hz] of the pressure filter used, None for none.
+    pressure_noise : tuple of float
+        Pressure-noise standard deviation [Pa] accounted for, per record.
+    simulations : int
+        Stacked simulations the least squares ran.
+    x_fitted : list of numpy.ndarray
+        The fitted model's contraction [m] at each record's sample times.
+    """
+
+    coeffs: CoefficientSet
+    estimates: Estimates
+    residual_rms: float
+    record_rms: tuple
+    initial_states: tuple
+    pressure_cutoff: float | None
+    pressure_noise: tuple
+    simulations: int
+    x_fitted: list = field(repr=False)
+    _problem: Problem = field(init=False, repr=False, default=None)
+
+    @property
+    def stderr(self) -> dict:
+        """Standard error of each free coefficient, in its SI unit."""
+        return self.estimates.stderr
+
+    @property
+    def intervals(self) -> dict:
+        """95 % interval ``(low, high)`` of each free coefficient."""
+        return self.estimates.intervals
+
+    def validate(self, record, *, M=None, columns=None, units=None):
+        """Predict a record not used in the fit and compare with its measured contraction.
+
+        Parameters
+        ----------
+        record : pandas.DataFrame, mapping or path
+            Columns ``t``, ``P``, ``x`` (see :func:`~pmctl.identify.read_measurements`).
+        M : float, optional
+            Its mass [kg]; default the first record's.
+        columns, units : mapping, optional
+            As for :func:`~pmctl.identify.read_measurements`.
+
+        Returns
+        -------
+        Validation
+            RMS and largest error [m] and the two curves. Only the record's
+            initial contraction and velocity are fitted; the coefficients are
+            those of this fit, and the pressure is filtered as in the fit.
+        """
+        data = read_measurements(record, columns=columns, units=units)
+        mass = float(self._problem.masses[0] if M is None else M)
+        data = _filtered(data, self.pressure_cutoff)
+        problem = Problem([data], np.array([mass]), self._problem.g, dict(self.coeffs), (),
+                          self._problem.damping, self._problem.v_blend,
+                          self._problem.max_step, self._problem.ties, np.ones(1))
+        x_pred = _fit_initial_state(problem, data)
+        err = x_pred - data["x_measured"]
+        return Validation(float(np.sqrt(np.mean(err**2))), float(np.max(np.abs(err))),
+                          data["t"], data["x_measured"], x_pred)
+
+    def plot(self, figure=None):
+        """Measured and fitted contraction of every record, and the residuals.
+
+        Parameters
+        ----------
+        figure : matplotlib.figure.Figure, optional
+            Figure to draw into; default a new one.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            One column per record: contraction [mm] measured and fitted (top),
+            residual [um] (bottom).
+        """
+        n = len(self._problem.records)
+        fig = figure or Figure(figsize=(4 * n + 1, 5), layout="constrained")
+        axes = fig.subplots(2, n, sharex="col", squeeze=False)
+        for i, (rec, x_fit) in enumerate(zip(self._problem.records, self.x_fitted, strict=True)):
+            top, bottom = axes[0, i], axes[1, i]
+            top.plot(rec["t"], 1e3 * rec["x_measured"], ".", ms=1, label="measured")
+            top.plot(rec["t"], 1e3 * x_fit, label="fitted model")
+            top.set_title(f"record {i} ({self._problem.masses[i]:g} kg)")
+            bottom.plot(rec["t"], 1e6 * (rec["x_measured"] - x_fit), lw=0.5)
+            bottom.set_title(f"residual RMS {1e6 * self.record_rms[i]:.3g} um")
+            bottom.set_xlabel("time [s]")
+        axes[0, 0].set_ylabel("contraction [mm]")
+        axes[1, 0].set_ylabel("measured - fitted [um]")
+        axes[0, 0].legend(fontsize="small")
+        return fig
+
+
+def natural_frequency(coeffs, P, M):
+    """Lowest natural frequency sqrt(K(P) / M) / (2 pi) [Hz] over the pressures ``P``."""
+    K0, K1 = spring_coefficients(np.asarray(P, float), coeffs)
+    K = np.min(K0 + K1 * np.asarray(P, float))
+    return math.sqrt(max(K, 0.0) / M) / (2.0 * math.pi)
+
+
+def _lowpass(values, t, cutoff):
+    """``values`` through the zero-phase low-pass filter at ``cutoff`` [Hz] (None: unchanged)."""
+    if cutoff is None:
+        return values
+    step = np.diff(t)
+    if not math.isclose(step.min(), step.max(), rel_tol=1e-6):
+        raise ValueError("the pressure filter needs uniformly sampled records (time column "
+                         "t); resample the record or pass pressure_cutoff=None")
+    nyquist = 0.5 / float(step.mean())
+    if cutoff >= nyquist:
+        return values
+    sos = butter(8, cutoff / nyquist, output="sos")
+    # pad by several filter time constants: scipy's default of a few samples leaves
+    # start-up transients of tens of Pa deep inside the record
+    pad = min(values.size - 1, math.ceil(5.0 * 2.0 * nyquist / cutoff))
+    return sosfiltfilt(sos, values, padlen=pad)
+
+
+def _filtered(data, cutoff):
+    """The record with its pressure low-pass filtered at ``cutoff`` [Hz] (None: as measured)."""
+    return {**data, "x_measured": data["x"],
+            "P": np.clip(_lowpass(data["P"], data["t"], cutoff), 0.0, None)}
+
+
+def _pressure_noise(setting, data, filtered, cutoff):
+    """Standard deviation of each record's pressure noise [Pa] (0: not accounted for)."""
+    if setting is None or setting == 0:
+        return [0.0] * len(data)
+    if setting == "auto":
+        if cutoff is None:
+            return [0.0] * len(data)
+        return [pressure_noise_level(d["P"], f["P"], cutoff, float(np.mean(np.diff(d["t"]))))
+                for d, f in zip(data, filtered, strict=True)]
+    if not (isinstance(setting, (int, float)) and math.isfinite(setting) and setting > 0):
+        raise ValueError(f"pressure_noise must be 'auto', None or a standard deviation > 0 Pa, "
+                         f"got {setting!r}")
+    return [float(setting)] * len(data)
+
+
+def _fit_initial_state(problem, data):
+    """X of the record with coefficients fixed and x0, v0 fitted; returns the prediction."""
+    scale = max(float(np.ptp(data["x_measured"])), 1e-4)
+
+    def fun(q):
+        x = problem.simulate([problem.base], [q[0] * scale], [q[1] * scale])[0][:, 0]
+        return finite(x) - data["x_measured"]
+
+    q0 = np.array([data["x_measured"][0] / scale, 0.0])
+    best = least_squares(fun, q0, method="lm", xtol=1e-12, ftol=1e-12)
+    return fun(best.x) + data["x_measured"]
+
+
+def _scales(problem, values):
+    """Typical size of each free coefficient, the unit of the solver's variables."""
+    P_mean = float(np.mean(np.concatenate([r["P"] for r in problem.records])))
+    K0, K1 = spring_coefficients(P_mean, problem.base)
+    b_typ = 0.6 * math.sqrt(max(K0 + K1 * P_mean, 1.0) * float(np.mean(problem.masses)))
+    typical = {"B0i": b_typ, "B0d": b_typ, "B1i": b_typ / P_mean, "B1d": b_typ / P_mean}
+    return np.array([abs(v) if v != 0.0 else typical.get(k, 1.0)
+                     for k, v in zip(problem.free, values, strict=True)])
+
+
+#: The coefficients a static test determines.
+_STATIC_KEYS = ("F0", "F1", "Km0", "Km1", "Kn0", "Kn1")
+
+
+def _fixed_uncertainty(static, free, ties):
+    """(keys, covariance) of the static fit's coefficients that the dynamic fit holds fixed."""
+    if not isinstance(static, StaticFit):
+        return None
+    names = static.estimates.names
+    tied = {t for group in ties.values() for t in group[1:]}
+    keys = [k for k in _STATIC_KEYS if k not in free and k not in tied
+            and not (static.spring == "one-range" and k in ("Kn0", "Kn1"))]
+    index = [names.index(k) for k in keys]
+    return keys, static.estimates.covariance[np.ix_(index, index)]
+
+
+def _ties(base, free):
+    """With one spring line, Km0 (Km1) moves Kn0 (Kn1) with it; Kn* cannot be free."""
+    if not math.isinf(spring_breakpoint(base)):
+        return {}
+    bad = [k for k in free if k in ("Kn0", "Kn1")]
+    if bad:
+        raise ValueError(f"the spring law is one line (Km = Kn): free {bad[0][:1]}m"
+                         f"{bad[0][2:]} instead of {bad[0]}")
+    return {"Km0": ("Km0", "Kn0"), "Km1": ("Km1", "Kn1")}
+
+
+def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=None, bounds=None,
+                damping="velocity", v_blend=1e-3, pressure_cutoff="auto", pressure_noise="auto",
+                realisations=100, seed=0, max_step=1e-3, columns=None, units=None):
+    """Fit coefficients of eq. 12-16 to records of pressure and contraction with a mass.
+
+    Parameters
+    ----------
+    records : record or list of records
+        Each a pandas DataFrame, mapping or CSV path with columns ``t`` [s],
+        ``P`` [Pa], ``x`` [m] (see :func:`~pmctl.identify.read_measurements`).
+    M : float or sequence of float
+        Moving mass [kg] of each record (one value for all).
+    g : float, default 9.81
+        Gravitational acceleration [m/s^2].
+    static : StaticFit, str or mapping, optional
+        The coefficients held fixed (and the start of the free ones), e.g.
+        :func:`~pmctl.identify.fit_static`'s result. Needed unless all ten
+        are free and given in ``start``.
+    free : sequence of str, default ("B0i", "B1i", "B0d", "B1d")
+        Coefficients to fit, any subset of :data:`~pmctl.COEFFICIENT_KEYS`.
+    start : mapping, optional
+        Start values of free coefficients; default those of ``static``, and
+        for a zero B0 a damping ratio of 0.3 at the mean pressure.
+    bounds : mapping, optional
+        ``{key: (low, high)}`` for free coefficients; default unbounded.
+    damping : {"velocity", "pressure_rate", "inflation", "deflation"}, default "velocity"
+        Inflation/deflation rule, as for :func:`~pmctl.muscle_plant`.
+    v_blend : float, default 1e-3
+        Velocity scale of the damping blend [m/s].
+    pressure_cutoff : float, "auto" or None, default "auto"
+        Cutoff [Hz] of the zero-phase low-pass filter on the measured pressure
+        (module notes); "auto": half the loaded muscle's lowest natural
+        frequency; None: the pressure as measured.
+    pressure_noise : float, "auto" or None, default "auto"
+        Standard deviation [Pa] of the pressure sensor's white noise, whose
+        effect on the estimates is added to their covariance (module notes);
+        "auto": estimated from what the filter removes (none without a
+        filter); None: not accounted for.
+    realisations : int, default 100
+        Noise realisations for that covariance.
+    seed : int, default 0
+        Seed of the noise realisations.
+    max_step : float, default 1e-3
+        Longest integration step [s].
+    columns, units : mapping, optional
+        Column names and units, as for :func:`~pmctl.identify.read_measurements`.
+
+    Returns
+    -------
+    DynamicFit
+        ``coeffs``, ``estimates`` (``stderr``, ``intervals``, ``correlation``),
+        residuals, ``plot()`` and ``validate(record)``.
+
+    Raises
+    ------
+    ValueError
+        Bad records, a mass per record that does not match, an unknown free
+        coefficient, or fewer samples than parameters.
+
+    Warns
+    -----
+    pmctl.identify.IdentifiabilityWarning
+        When two free coefficients correlate beyond 0.99 (each straight line in
+        P taken about the mean pressure) or one has no effect.
+
+    Examples
+    --------
+    >>> from pmctl.identify import excitation_profile, fit_dynamic, synthetic_record
+    >>> profile = excitation_profile("triangle", (150e3, 400e3), T=6.0, dt=2e-3,
+    ...                              bandwidth=0.5, settle=0.2)
+    >>> record = synthetic_record("C", profile, M=3.0)
+    >>> fit = fit_dynamic(record, M=3.0, static="C", free=("B0i", "B0d"),
+    ...                   start={"B0i": 40.0, "B0d": 5.0}, pressure_cutoff=None)
+    >>> round(fit.coeffs["B0i"], 3), round(fit.coeffs["B0d"], 3)
+    (52.08, -3.19)
+    """
+    check_damping(damping, pressure_rate=True)
+    records = [records] if not isinstance(records, (list, tuple)) else list(records)
+    if not records:
+        raise ValueError("fit_dynamic needs at least one record")
+    masses = np.broadcast_to(np.asarray(M, float), (len(records),)) if np.ndim(M) == 0 \
+        else np.asarray(M, float)
+    if masses.shape != (len(records),) or not np.all(np.isfinite(masses) & (masses > 0)):
+        raise ValueError(f"M must be one mass > 0 kg or one per record ({len(records)}), got {M!r}")
+    free = tuple(free)
+    unknown = [k for k in free if k not in COEFFICIENT_KEYS]
+    if unknown or len(set(free)) != len(free) or not free:
+        raise ValueError(f"free must be distinct coefficients from {', '.join(COEFFICIENT_KEYS)}, "
+                         f"got {free!r}")
+    if static is None:
+        missing = [k for k in COEFFICIENT_KEYS if k not in free or k not in (start or {})]
+        if missing:
+            raise ValueError(f"without static coefficients every coefficient must be free and "
+                             f"have a start value; {missing[0]} has none")
+        base = resolve_coefficients(dict(start))
+    else:
+        base = resolve_coefficients(static.coeffs if isinstance(static, StaticFit) else static)
+    ties = _ties(base, free)
+    data = [read_measurements(r, columns=columns, units=units, min_rows=3) for r in records]
+    if pressure_cutoff == "auto":
+        pressure_cutoff = 0.5 * min(natural_frequency(base, d["P"], m)
+                                    for d, m in zip(data, masses, strict=True))
+    elif pressure_cutoff is not None and not (math.isfinite(pressure_cutoff)
+                                               and pressure_cutoff > 0):
+        raise ValueError(f"pressure_cutoff must be 'auto', None or a frequency > 0 Hz, got "
+                         f"{pressure_cutoff!r}")
+    filtered = [_filtered(d, pressure_cutoff) for d in data]
+    refits_static = isinstance(static, StaticFit) and any(k in _STATIC_KEYS for k in free)
+    problem = Problem(
+        filtered, masses, float(g), base, free, damping, float(v_blend), float(max_step), ties,
+        np.array([max(position_noise_level(d["x"], d["t"]), 1e-12) for d in data]),
+        {**static.points, "sigma": static.residual_rms} if refits_static else None)
+    values = equation_error_start(problem)
+    values = np.array([float((start or {}).get(k, v)) for k, v in zip(free, values, strict=True)])
+    solution = solve(problem, values, _scales(problem, values), bounds)
+    n_free = len(free)
+    coeff_values = solution.values[:n_free]
+    noise = _pressure_noise(pressure_noise, data, filtered, pressure_cutoff)
+    cov, dof = covariance(problem, solution, noise=noise,
+                          smooth=lambda n, t: _lowpass(n, t, pressure_cutoff),
+                          realisations=realisations, seed=seed,
+                          fixed=_fixed_uncertainty(static, free, ties))
+    est = Estimates(free, coeff_values, cov[:n_free, :n_free], dof)
+    P_mean = float(np.mean(np.concatenate([d["P"] for d in filtered])))
+    warn_correlated(est, dict.fromkeys(("F0", "Km0", "Kn0", "B0i", "B0d"), P_mean))
+    residuals = solution.dynamic_residual(problem)
+    rms_all = float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)))
+    fitted = [rec["x_measured"] + part for rec, part in zip(filtered, residuals, strict=True)]
+    rms = [float(np.sqrt(np.mean(part**2))) for part in residuals]
+    states = tuple((float(solution.values[n_free + 2 * i]),
+                    float(solution.values[n_free + 2 * i + 1])) for i in range(len(records)))
+    coeffs = CoefficientSet(
+        problem.coefficients(coeff_values),
+        pressure_range=_pressure_range(static, data),
+        provenance={**(dict(static.coeffs.provenance) if isinstance(static, StaticFit) else {}),
+                    "method": "pmctl.identify.fit_dynamic (free " + ", ".join(free) + ")",
+                    "dynamic_sources": [source_entry(r) for r in records],
+                    "dynamic_masses_kg": masses.tolist(),
+                    "dynamic_residual_rms_m": rms_all,
+                    "fitted": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")})
+    result = DynamicFit(coeffs, est, rms_all, tuple(rms), states, pressure_cutoff,
+                        tuple(noise), solution.runs, fitted)
+    object.__setattr__(result, "_problem", problem)
+    return result
+
+
+def _pressure_range(static, data):
+    pressures = np.concatenate([d["P"] for d in data])
+    low, high = float(pressures.min()), float(pressures.max())
+    if isinstance(static, StaticFit) and static.coeffs.pressure_range is not None:
+        s_low, s_high = static.coeffs.pressure_range
+        low, high = max(low, s_low), min(high, s_high)
+    return (low, high) if high > low else None

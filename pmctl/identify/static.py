@@ -1,0 +1,312 @@
+r"""Static identification: force against contraction at held pressures gives F(P) and K(P).
+
+At rest (v = 0) the model of eq. 12-16 says the muscle pulls with
+
+.. math::
+
+    F = F_0 + F_1 P - K(P)\,x
+
+so force measured at several contractions x and held pressures P (isometric
+points, or isotonic ones where F = M g) determine F0, F1 and the spring law:
+one line K = K0 + K1 P, or two lines that meet at a breakpoint P* (Table 1's
+Km below P*, Kn above), continuous there. For a fixed P* the model is linear in
+(F0, F1, Km0, Km1, Kn1) through the hinge h = max(P - P*, 0):
+
+.. math::
+
+    K(P) = K_{m0} + K_{m1} P + (K_{n1} - K_{m1})\,h, \qquad
+    K_{n0} = K_{m0} + (K_{m1} - K_{n1}) P^*
+
+so P* is found by minimising the least-squares residual over P* (a profile
+search: a grid over the measured pressure range, then Brent's method), and
+all six parameters are then polished together by Gauss-Newton, whose Jacobian
+gives the standard errors and 95 % intervals (Student t).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import dataclass, field
+
+import numpy as np
+from matplotlib.figure import Figure
+from scipy.optimize import least_squares, minimize_scalar
+
+from ..coefficient_files import CoefficientSet
+from ._stats import Estimates, estimates, warn_correlated
+from .data import read_measurements
+from .provenance import source_entry
+
+__all__ = ["SPRING_LAWS", "StaticFit", "fit_static"]
+
+#: Spring laws :func:`fit_static` can fit.
+SPRING_LAWS = ("two-range", "one-range")
+
+#: Damping coefficients a static test cannot see; 0 until :func:`~pmctl.identify.fit_dynamic`.
+_NO_DAMPING = {"B0i": 0.0, "B1i": 0.0, "B0d": 0.0, "B1d": 0.0}
+
+
+@dataclass(frozen=True)
+class StaticFit:
+    """Outcome of :func:`fit_static`.
+
+    Parameters
+    ----------
+    coeffs : CoefficientSet
+        The ten coefficients (SI units) with the pressure range of the points
+        used and the provenance; the damping entries are those given to the
+        fit (0 by default: a static test cannot see damping).
+    estimates : Estimates
+        Fitted parameters ``F0, F1, Km0, Km1, Kn0, Kn1`` (and ``P_star`` [Pa]
+        for two ranges) with ``stderr``, ``intervals`` (95 %) and ``correlation``.
+    residual_rms : float
+        RMS of measured minus fitted force [N].
+    points : dict
+        The points used, ``{"P": Pa, "x": m, "F": N, "residual": N}``.
+    spring : str
+        ``"two-range"`` or ``"one-range"``.
+    """
+
+    coeffs: CoefficientSet
+    estimates: Estimates
+    residual_rms: float
+    points: dict = field(repr=False)
+    spring: str = "two-range"
+
+    @property
+    def stderr(self) -> dict:
+        """Standard error of each fitted parameter, in its SI unit."""
+        return self.estimates.stderr
+
+    @property
+    def intervals(self) -> dict:
+        """95 % interval ``(low, high)`` of each fitted parameter, in its SI unit."""
+        return self.estimates.intervals
+
+    def plot(self, figure=None):
+        """Measured force against contraction per pressure level, the fit, and residuals.
+
+        Parameters
+        ----------
+        figure : matplotlib.figure.Figure, optional
+            Figure to draw into; default a new one.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            Left: force [N] against contraction [mm], a colour per held
+            pressure, with the fitted line at that level's mean pressure.
+            Right: residuals [N] against pressure [kPa].
+        """
+        fig = figure or Figure(figsize=(9, 4), layout="constrained")
+        left, right = fig.subplots(1, 2)
+        P, x, F = self.points["P"], self.points["x"], self.points["F"]
+        for level in pressure_levels(P):
+            mean = P[level].mean()
+            line = left.plot(1e3 * x[level], F[level], "o", ms=3,
+                             label=f"{mean / 1e3:.0f} kPa")[0]
+            xs = np.linspace(x[level].min(), x[level].max(), 2)
+            left.plot(1e3 * xs, _force(mean, xs, self.coeffs), color=line.get_color())
+        left.set_xlabel("contraction x [mm]")
+        left.set_ylabel("force F [N]")
+        left.legend(fontsize="small", ncols=2)
+        right.plot(P / 1e3, self.points["residual"], ".", ms=3)
+        right.axhline(0.0, color="k", lw=0.8)
+        right.set_xlabel("pressure P [kPa]")
+        right.set_ylabel("measured - fitted force [N]")
+        right.set_title(f"residual RMS {self.residual_rms:.3g} N")
+        return fig
+
+
+def _force(P, x, c):
+    from ..model import spring_coefficients  # noqa: PLC0415 - keeps the import graph flat
+
+    K0, K1 = spring_coefficients(P, c)
+    return c["F0"] + c["F1"] * P - (K0 + K1 * P) * x
+
+
+def pressure_levels(P, gap=None):
+    """Index arrays of the points held at one pressure, from low to high pressure.
+
+    Levels are split where sorted pressures jump by more than ``gap`` [Pa]
+    (default 2 % of the largest pressure).
+    """
+    order = np.argsort(P)
+    gap = 0.02 * float(np.max(P)) if gap is None else gap
+    cuts = np.flatnonzero(np.diff(P[order]) > gap) + 1
+    return np.split(order, cuts)
+
+
+def _design(P, x, p_star):
+    hinge = np.maximum(P - p_star, 0.0)
+    return np.column_stack([np.ones_like(P), P, -x, -x * P, -x * hinge])
+
+
+def _linear_fit(A, F):
+    scale = np.linalg.norm(A, axis=0)
+    scale[scale == 0.0] = 1.0
+    theta, *_ = np.linalg.lstsq(A / scale, F, rcond=None)
+    theta = theta / scale
+    return theta, F - A @ theta
+
+
+def _profile(P, x, F):
+    """Breakpoint that minimises the residual, by a grid then Brent's method."""
+    low, high = float(P.min()), float(P.max())
+
+    def rss(p_star):
+        _, res = _linear_fit(_design(P, x, p_star), F)
+        return float(res @ res)
+
+    grid = np.linspace(low, high, 201)
+    values = [rss(p) for p in grid]
+    best = int(np.argmin(values))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+    found = minimize_scalar(rss, bounds=(lo, hi), method="bounded",
+                            options={"xatol": 1e-10 * (high - low)})
+    return float(found.x) if found.fun <= values[best] else float(grid[best])
+
+
+def _two_range(P, x, F):
+    """(F0, F1, Km0, Km1, Kn1, P*), its Jacobian and residual at the least-squares optimum."""
+    p_star = _profile(P, x, F)
+    theta, _ = _linear_fit(_design(P, x, p_star), F)
+    F0, F1, Km0, Km1, dK1 = theta
+    start = np.array([F0, F1, Km0, Km1, Km1 + dK1, p_star])
+    scale = np.maximum(np.abs(start), 1e-12)
+
+    def model(q):
+        F0, F1, Km0, Km1, Kn1, p_star = q * scale
+        return F0 + F1 * P - x * (Km0 + Km1 * P + (Kn1 - Km1) * np.maximum(P - p_star, 0.0))
+
+    def jac(q):
+        *_, Km1, Kn1, p_star = q * scale
+        hinge = np.maximum(P - p_star, 0.0)
+        J = np.column_stack([np.ones_like(P), P, -x, -x * (P - hinge), -x * hinge,
+                             x * (Kn1 - Km1) * (P > p_star)])
+        return J * scale
+
+    polished = least_squares(lambda q: model(q) - F, start / scale, jac=jac, method="lm",
+                             xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    q = polished.x if polished.cost <= 0.5 * np.sum((model(start / scale) - F) ** 2) \
+        else start / scale
+    return q * scale, jac(q) / scale, F - model(q)
+
+
+def fit_static(data, *, spring="two-range", P_range=None, damping=None, columns=None,
+               units=None):
+    """Fit F0, F1 and the spring law to force measured at rest at held pressures.
+
+    Parameters
+    ----------
+    data : pandas.DataFrame, mapping or path
+        Points with columns ``P`` [Pa], ``x`` [m] and ``F`` [N] (force the
+        muscle pulls with, at rest); see
+        :func:`~pmctl.identify.read_measurements` for ``columns`` and ``units``.
+    spring : {"two-range", "one-range"}, default "two-range"
+        Two lines meeting at a breakpoint P* the fit finds (continuous at P*),
+        or one line (``Km = Kn``).
+    P_range : tuple of float, optional
+        Use only points with P_range[0] <= P <= P_range[1] [Pa].
+    damping : mapping, optional
+        ``B0i, B1i, B0d, B1d`` to put into the returned set (default 0).
+    columns, units : mapping, optional
+        Column names and units, as for :func:`~pmctl.identify.read_measurements`.
+
+    Returns
+    -------
+    StaticFit
+        ``coeffs``, ``estimates`` (with ``stderr``, ``intervals``), residual
+        RMS [N], the points used and ``plot()``.
+
+    Raises
+    ------
+    ValueError
+        Bad data (see :func:`~pmctl.identify.read_measurements`), an unknown
+        ``spring``, fewer points than coefficients (6 for two ranges, 4 for
+        one), or fewer than two pressure levels per line.
+
+    Notes
+    -----
+    The residual is F_measured - (F0 + F1 P - K(P) x); see the module notes
+    for the two-range parametrisation and the breakpoint search.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pmctl import TABLE1
+    >>> from pmctl.identify import fit_static, synthetic_static
+    >>> points = synthetic_static(TABLE1["C"], pressures=np.arange(150e3, 451e3, 50e3))
+    >>> fit = fit_static(points)
+    >>> round(float(fit.estimates.values[-1]) / 1e3, 1)     # P* [kPa]
+    224.8
+    """
+    if spring not in SPRING_LAWS:
+        raise ValueError(f"spring must be one of {', '.join(map(repr, SPRING_LAWS))}, "
+                         f"got {spring!r}")
+    n_coeffs = 6 if spring == "two-range" else 4
+    points = read_measurements(data, required=("P", "x", "F"), columns=columns, units=units,
+                               min_rows=n_coeffs)
+    P, x, F = points["P"], points["x"], points["F"]
+    if P_range is not None:
+        low, high = (float(p) for p in P_range)
+        keep = (P >= low) & (P <= high)
+        P, x, F = P[keep], x[keep], F[keep]
+        if P.size < n_coeffs:
+            raise ValueError(f"P_range {low:g}-{high:g} Pa keeps {P.size} points; the "
+                             f"{spring} fit needs at least {n_coeffs}")
+    levels = len(pressure_levels(P))
+    if levels < (4 if spring == "two-range" else 2):
+        raise ValueError(f"the {spring} spring law needs points at {4 if n_coeffs == 6 else 2} "
+                         f"or more held pressures (two per line), got {levels}")
+    if spring == "two-range":
+        q, J, residual = _two_range(P, x, F)
+        F0, F1, Km0, Km1, Kn1, p_star = q
+        Kn0 = Km0 + (Km1 - Kn1) * p_star
+        G = np.zeros((7, 6))
+        G[[0, 1, 2, 3, 5, 6], [0, 1, 2, 3, 4, 5]] = 1.0
+        G[4] = [0.0, 0.0, 1.0, p_star, -p_star, Km1 - Kn1]      # d Kn0 / d (.)
+        est = estimates(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1", "P_star"), q, -J, residual,
+                        transform=(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1", "P_star"),
+                                   [F0, F1, Km0, Km1, Kn0, Kn1, p_star], G))
+        values = {"F0": F0, "F1": F1, "Km0": Km0, "Km1": Km1, "Kn0": Kn0, "Kn1": Kn1}
+    else:
+        A = _design(P, x, 0.0)[:, :4]
+        theta, residual = _linear_fit(A, F)
+        F0, F1, K0, K1 = theta
+        G = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1],
+                      [0, 0, 1, 0], [0, 0, 0, 1]], float)
+        est = estimates(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1"), theta, -A, residual,
+                        transform=(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1"),
+                                   [F0, F1, K0, K1, K0, K1], G))
+        values = {"F0": F0, "F1": F1, "Km0": K0, "Km1": K1, "Kn0": K0, "Kn1": K1}
+    # a spring line is seen through K x: its middle pressure is weighted by x^2
+    below = P < (p_star if spring == "two-range" else np.inf)
+    centres = {"F0": P.mean(), "Km0": _weighted_mean(P, x**2, below),
+               "Kn0": _weighted_mean(P, x**2, ~below)}
+    warn_correlated(_without_derived(est, spring), centres)
+    rms = float(np.sqrt(np.mean(residual**2)))
+    coeffs = CoefficientSet(
+        {**values, **_NO_DAMPING, **dict(damping or {})},
+        pressure_range=(float(P.min()), float(P.max())),
+        provenance={"method": f"pmctl.identify.fit_static (spring {spring})",
+                    "sources": [source_entry(data)], "static_residual_rms_N": rms,
+                    "static_points": int(P.size),
+                    "fitted": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")})
+    return StaticFit(coeffs, est, rms, {"P": P, "x": x, "F": F, "residual": residual}, spring)
+
+
+def _weighted_mean(values, weights, where):
+    w = weights * where
+    return float(values @ w / w.sum()) if w.sum() > 0 else float(values.mean())
+
+
+def _without_derived(est, spring):
+    """The coefficients as Table 1 writes them, without P* (two lines) or the copy Kn (one).
+
+    Each line then has its own offset and gain, which the identifiability check
+    judges about the middle of that line's pressures.
+    """
+    keep = [0, 1, 2, 3, 4, 5] if spring == "two-range" else [0, 1, 2, 3]
+    return Estimates(tuple(est.names[i] for i in keep), est.values[keep],
+                     est.covariance[np.ix_(keep, keep)], est.dof)
