@@ -2,12 +2,14 @@
 
 Blocks (each a ``control.NonlinearIOSystem``): :func:`muscle_plant`,
 :func:`friction`, :func:`reference`, :func:`pbc_controller`, :func:`ndo`,
-:func:`pid_controller`, :func:`tracking_error`. Composition:
+:func:`pid_controller`, :func:`smc_controller`, :func:`adrc_controller`,
+:func:`tracking_error`. Composition:
 :func:`closed_loop`, :func:`paper_loop`. Running: :func:`simulate`, :func:`metrics`.
 Drawing: :func:`plot_block_diagram`. Figures of the paper: :mod:`pmctl.figures`.
 Coefficients: :data:`TABLE1`. All quantities in SI units.
 """
 
+from .adrc import adrc_controller
 from .coefficient_files import CoefficientSet, load_coefficients, save_coefficients
 from .coefficients import (
     COEFFICIENT_KEYS,
@@ -29,6 +31,7 @@ from .plant import muscle_plant
 from .reference import reference
 from .scenarios import paper_loop
 from .simulate import SOLVER_DEFAULTS, SimulationError, rest_state, signal, simulate
+from .smc import smc_controller
 from .valve import pressure_valve
 
 __version__ = "0.1.0"
@@ -43,6 +46,7 @@ __all__ = [
     "TABLE1_PRINTED",
     "CoefficientSet",
     "SimulationError",
+    "adrc_controller",
     "block_edges",
     "closed_loop",
     "controller_blocks",
@@ -63,6 +67,7 @@ __all__ = [
     "save_coefficients",
     "signal",
     "simulate",
+    "smc_controller",
     "spring_breakpoint",
     "stribeck_friction",
     "tracking_error",

@@ -6,12 +6,14 @@ import control as ct
 import numpy as np
 
 from ._block import BlockInfo, make_block
+from .adrc import adrc_controller
 from .friction import friction
 from .observer import ndo
 from .pbc import pbc_controller
 from .pid import pid_controller
 from .plant import muscle_plant
 from .reference import reference as reference_block
+from .smc import smc_controller
 
 __all__ = ["CONTROLLERS", "closed_loop", "controller_blocks", "tracking_error"]
 
@@ -28,9 +30,17 @@ def _pid(coeffs, M, g):
     return pid_controller(coeffs=coeffs, M=M, g=g), None
 
 
+def _smc(coeffs, M, g):
+    return smc_controller(coeffs, M=M, g=g), None
+
+
+def _adrc(coeffs, M, g):
+    return adrc_controller(coeffs, M=M, g=g), None
+
+
 #: What each controller name stands for: ``name -> builder(coeffs, M, g)`` returning
 #: ``(controller block, observer block or None)`` with the default gains.
-_BUILDERS = {"pbc": _pbc, "pbcndo": _pbcndo, "pid": _pid}
+_BUILDERS = {"pbc": _pbc, "pbcndo": _pbcndo, "pid": _pid, "smc": _smc, "adrc": _adrc}
 
 #: Controller names that :func:`closed_loop` and :func:`controller_blocks` build.
 CONTROLLERS = tuple(_BUILDERS)
@@ -148,10 +158,12 @@ def closed_loop(controller="pbcndo", *, plant=None, observer=None, disturbance=N
 
     Parameters
     ----------
-    controller : {"pbcndo", "pbc", "pid"} or NonlinearIOSystem, default "pbcndo"
-        ``"pbc"``: :func:`~pmctl.pbc_controller` with its defaults and no
-        observer; ``"pbcndo"``: the same with :func:`~pmctl.ndo`; ``"pid"``:
-        :func:`~pmctl.pid_controller` with its defaults. A block must have
+    controller : str or NonlinearIOSystem, default "pbcndo"
+        A name of :data:`CONTROLLERS`: ``"pbc"``: :func:`~pmctl.pbc_controller`
+        with its defaults and no observer; ``"pbcndo"``: the same with
+        :func:`~pmctl.ndo`; ``"pid"``: :func:`~pmctl.pid_controller`;
+        ``"smc"``: :func:`~pmctl.smc_controller`; ``"adrc"``:
+        :func:`~pmctl.adrc_controller` (each with its defaults). A block must have
         output ``P`` and take its inputs from the signals below.
     plant : NonlinearIOSystem, optional
         Block with inputs ``P``, ``d`` and outputs ``x``, ``v``; default

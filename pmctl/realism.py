@@ -14,10 +14,8 @@ from matplotlib.figure import Figure
 from .figures import FigureResult, metrics_row
 from .friction import friction
 from .friction_models import lugre_friction, stribeck_friction
-from .loops import closed_loop
-from .observer import ndo
+from .loops import closed_loop, controller_blocks
 from .pbc import pbc_controller
-from .pid import pid_controller
 from .plant import muscle_plant
 from .reference import reference
 from .sampled import position_sensor, simulate_sampled
@@ -36,8 +34,8 @@ def realistic_loop(controller, *, valve_tau=None, disturbance=None, plant="C2"):
 
     Parameters
     ----------
-    controller : {"pbc", "pbcndo", "pid"}
-        Controller, on the nominal set C.
+    controller : str
+        One of :data:`~pmctl.CONTROLLERS`, with its default gains on the nominal set C.
     valve_tau : float, optional
         Time constant of a :func:`~pmctl.pressure_valve` [s]; default no valve.
     disturbance : control.NonlinearIOSystem, optional
@@ -50,8 +48,7 @@ def realistic_loop(controller, *, valve_tau=None, disturbance=None, plant="C2"):
     control.InterconnectedSystem
         The loop of :func:`~pmctl.closed_loop`.
     """
-    block = pid_controller() if controller == "pid" else pbc_controller()
-    observer = ndo() if controller == "pbcndo" else None
+    block, observer = controller_blocks(controller)
     valve = None if valve_tau is None else pressure_valve(valve_tau)
     return closed_loop(block, observer=observer, plant=muscle_plant(plant), valve=valve,
                        disturbance=friction(10.0) if disturbance is None else disturbance)

@@ -6,7 +6,7 @@ import math
 from functools import lru_cache
 
 from .friction import friction
-from .loops import CONTROLLERS, closed_loop
+from .loops import CONTROLLERS, closed_loop, controller_blocks
 from .observer import ndo
 from .pbc import pbc_controller
 from .pid import pid_controller
@@ -25,8 +25,10 @@ def paper_loop(controller="pbcndo", plant="C2", *, mass=3.0, coulomb=10.0, visco
 
     Parameters
     ----------
-    controller : {"pbcndo", "pbc", "pid"}, default "pbcndo"
-        Controller; PBC, NDO and the PID feedforward use the nominal set ``coeffs``.
+    controller : str, default "pbcndo"
+        One of :data:`~pmctl.CONTROLLERS` (``"pbcndo"``, ``"pbc"``, ``"pid"``,
+        ``"smc"``, ``"adrc"``); every controller and observer uses the nominal
+        set ``coeffs``, the others than PBC and PID their default gains.
     plant : {"C", "C1", "C2"} or mapping, default "C2"
         Coefficient set of the simulated muscle.
     mass : float, default 3.0
@@ -58,9 +60,11 @@ def paper_loop(controller="pbcndo", plant="C2", *, mass=3.0, coulomb=10.0, visco
     disturbance = friction(coulomb, viscous)
     if controller == "pid":
         block, observer = pid_controller(**(pid_gains or {}), coeffs=coeffs, M=mass), None
-    else:
+    elif controller in ("pbc", "pbcndo"):
         block = pbc_controller(coeffs, M=mass, eta_gain=eta_gain)
         observer = ndo(coeffs, M=mass) if controller == "pbcndo" else None
+    else:
+        block, observer = controller_blocks(controller, coeffs, M=mass)
     return closed_loop(block, plant=plant_block, observer=observer, disturbance=disturbance)
 
 
