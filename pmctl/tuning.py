@@ -1,38 +1,69 @@
-"""A documented tuning procedure for the PID baseline (the paper gives no gains).
+r"""One tuning procedure for every controller, and the PID baseline's gains from it.
 
-Procedure (:func:`tune_pid`): minimise the integral of squared tracking error
-(ISE) of eq. 54 over ``T`` seconds on the nominal plant C with 10 N Coulomb
-friction, under the controller's pressure limits and anti-windup, over the
-logarithms of (kp, ki, kd), with scipy's Nelder-Mead.
+:func:`tune` searches the gains of any controller of :data:`~pmctl.CONTROLLERS`
+by the same procedure:
 
-In continuous time a PID without noise or sampling only gets better with
-larger gains, so the search needs a bound. The bound used is a bandwidth
-limit: every pole of the loop linearised at mid-stroke (x = 23 mm, at rest,
-friction left out) must be slower than ``max_pole`` = 50 rad/s, about a
-twelfth of the sampling frequency of a controller running at the paper's
-10 ms interval (2 pi / 10 ms = 628 rad/s), a usual rule for a digital loop.
-Gains that break the limit are penalised. The bound is not generous to the
-PID: the default PBCNDO has an observer pole at c2 / M = 200 rad/s.
+1. the loop is the controller on the nominal muscle of a
+   :class:`~pmctl.evaluation.PlantSet`, on a :class:`~pmctl.evaluation.Rig`
+   (ideal, or with valve, sampling and sensor), tracking eq. 54;
+2. each parameter of ``space`` is searched between its bounds on a log10
+   scale, by scipy's differential evolution (seeded, no final polish, one
+   worker) or, from a start, by Nelder-Mead;
+3. a candidate is first checked against the bandwidth cap: every pole of
+   the loop linearised at rest at x = 23 mm, on the nominal plant without
+   friction, in continuous time (with the rig's valve), must be slower than
+   ``max_pole`` [rad/s] (:func:`loop_poles`);
+4. then it runs on every plant (:func:`~pmctl.evaluation.evaluate`); its
+   score is the plant set's statistic of the per-plant objective; a largest
+   pressure rate above ``max_pressure_rate`` [Pa/s] on any plant, or a
+   failed plant, makes it infeasible.
+
+An infeasible candidate scores ``penalty + ln(value / cap)`` (at least
+``penalty``, more the further it is beyond the cap) and a failed one
+``penalty + 10``, so that the optimiser moves back towards the feasible set;
+``penalty`` must exceed every feasible score (1.0, for errors in metres).
+
+The PID baseline (:func:`tune_pid`) is one use of it: minimum ISE of eq. 54
+over 10 s on the nominal plant C with 10 N Coulomb friction on the ideal rig,
+poles slower than 50 rad/s, Nelder-Mead from :data:`HAND_TUNED_PID`. In
+continuous time a PID without noise or sampling only gets better with larger
+gains, so the cap is what bounds the search: 50 rad/s is about a twelfth of
+the sampling frequency of a controller at the paper's 10 ms (628 rad/s). It
+is not generous to the PID: the default PBCNDO has an observer pole at
+c2 / M = 200 rad/s.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import differential_evolution, minimize
 
+from ._block import _unknown_message, check_params
+from .evaluation import (
+    Objective,
+    PlantSet,
+    _limits,
+    as_objective,
+    as_plants,
+    as_rig,
+    evaluate,
+    rig_loop,
+)
 from .friction import friction
 from .loops import closed_loop
-from .metrics import metrics
 from .pid import TUNED_GAINS, pid_controller
 from .plant import muscle_plant
 from .reference import reference
-from .simulate import rest_state, simulate
+from .simulate import rest_state
 
-__all__ = ["HAND_TUNED_PID", "TUNED_PID", "PIDTuning", "pid_poles", "tune_pid"]
+__all__ = ["HAND_TUNED_PID", "TUNED_PID", "Constraints", "PIDTuning", "TuningResult",
+           "loop_poles", "pid_poles", "tune", "tune_pid"]
 
 #: A moderate hand-tuned set [Pa/m, Pa/(m s), Pa s/m]: closed-loop poles well
 #: inside the bandwidth limit, picked by trial without an optimiser.
@@ -42,6 +73,274 @@ HAND_TUNED_PID = {"kp": 3e6, "ki": 1e7, "kd": 5e4}
 #: (101 simulations, about 4 min here); stored so that figures need not re-tune. These
 #: are also :func:`~pmctl.pid_controller`'s default gains.
 TUNED_PID = TUNED_GAINS
+
+#: Operating point of the linearisation [m]: the centre of eq. 54.
+X_OP = 0.023
+_FAILED = 10.0                   # added to the penalty for a candidate whose run failed
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Limits a tuned controller must meet.
+
+    Parameters
+    ----------
+    max_pole : float or None, default 50.0
+        Bandwidth cap [rad/s]: every pole of the linearised loop
+        (:func:`loop_poles`) must have a magnitude at most this; None: no cap.
+    max_pressure_rate : float or None, default None
+        Largest pressure rate [Pa/s] allowed on any plant and sample; None: no limit.
+    penalty : float, default 1.0
+        Score of a candidate just beyond a limit; must exceed every feasible score.
+    """
+
+    max_pole: float | None = 50.0
+    max_pressure_rate: float | None = None
+    penalty: float = 1.0
+
+    def __post_init__(self):
+        for what, value in (("max_pole", self.max_pole),
+                            ("max_pressure_rate", self.max_pressure_rate)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"constraint {what} must be a finite number > 0 or None, "
+                                 f"got {value!r}")
+        if not (math.isfinite(self.penalty) and self.penalty > 0):
+            raise ValueError(f"constraint penalty must be a finite number > 0, got "
+                             f"{self.penalty!r}")
+
+
+@dataclass
+class TuningResult:
+    """Outcome of :func:`tune`.
+
+    Parameters
+    ----------
+    gains : dict
+        Best values of the searched parameters, keyed as ``space``.
+    params : dict
+        ``gains`` with the fixed values of ``space``: the overrides to run with.
+    score : float
+        Their score: the plant set's statistic of the per-plant objective.
+    feasible : bool
+        Whether they meet every constraint and ran on every plant.
+    fastest_pole : float or None
+        Magnitude of their fastest linearised pole [rad/s] (None without a cap).
+    plant_scores : PlantScores or None
+        Their per-plant results (None if no candidate was simulated).
+    history : list of dict
+        Every evaluation in order: ``params``, ``score``, ``fastest_pole`` and
+        ``status`` (``"ok"``, ``"pole cap"``, ``"pressure rate"`` or ``"failed: ..."``).
+    simulations : int
+        Candidates simulated (those within the bandwidth cap).
+    message : str
+        The optimiser's message.
+    """
+
+    gains: dict
+    params: dict
+    score: float
+    feasible: bool
+    fastest_pole: float | None
+    plant_scores: object
+    history: list = field(repr=False)
+    simulations: int = 0
+    message: str = ""
+
+
+def _linearisation_params(loop, params):
+    """The overrides of controller, observer and valve blocks (not plant or friction)."""
+    roles = {b.name: getattr(getattr(b, "pmctl_block", None), "role", None) for b in loop.syslist}
+    return {k: v for k, v in params.items()
+            if roles.get(k.partition(".")[0]) in ("controller", "observer", "valve")}
+
+
+def loop_poles(controller, params=None, *, rig="ideal", plants="nominal", x_op=X_OP):
+    """Poles [rad/s] of a controller's loop linearised at rest at ``x_op``, without friction.
+
+    Parameters
+    ----------
+    controller : str
+        One of :data:`~pmctl.CONTROLLERS`.
+    params : mapping, optional
+        Overrides of the controller's, observer's and valve's parameters; keys
+        of other blocks (``plant.*``, ``friction.*``) are ignored.
+    rig : str, mapping or Rig, default "ideal"
+        Its valve, if any, is part of the linearised loop; sampling and the
+        sensor are not.
+    plants : str, mapping or PlantSet, default "nominal"
+        The nominal coefficients and mass of the plant and the controller.
+    x_op : float, default 0.023
+        Operating contraction [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        Eigenvalues of ``control.linearize`` of the loop at its rest state.
+
+    Examples
+    --------
+    >>> from pmctl.tuning import loop_poles
+    >>> poles = loop_poles("smc", {"smc.slope": 12.0, "smc.switching_gain": 20.0,
+    ...                            "smc.boundary_layer": 0.05})
+    >>> sorted(round(float(p.real), 6) for p in poles)      # -K / (M phi), -Lambda
+    [-133.333333, -12.0]
+    """
+    rig = as_rig(rig)
+    loop = rig_loop(controller, rig, plants, disturbance=friction(0.0),
+                    reference=reference(lambda t: (x_op, 0.0, 0.0)))
+    params = _linearisation_params(loop, {**_limits(loop, rig), **dict(params or {})})
+    x_eq = rest_state(loop, params)
+    return ct.linearize(loop, x_eq, np.zeros(loop.ninputs), params=params).poles()
+
+
+def _parse_space(loop, space):
+    """Split ``space`` into searched {key: (low, high)} and fixed {key: value}."""
+    if not isinstance(space, Mapping) or not space:
+        raise ValueError("space must map parameter names ('pbc.eta_gain', ...) to (low, high) "
+                         "bounds or fixed values")
+    searched, fixed = {}, {}
+    for key, value in space.items():
+        if key not in loop.params:
+            raise ValueError(_unknown_message(loop, key))
+        if np.ndim(value) == 0:
+            fixed[key] = float(value)
+            continue
+        low, high = (float(v) for v in value)
+        if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low < high):
+            raise ValueError(f"bounds of {key} must satisfy 0 < low < high (a log-scale "
+                             f"search), got {value!r}")
+        check_params(loop, {key: low})
+        check_params(loop, {key: high})
+        searched[key] = (low, high)
+    if not searched:
+        raise ValueError("space must give (low, high) bounds for at least one parameter")
+    check_params(loop, fixed)
+    return searched, fixed
+
+
+def _seeded(seed):
+    """Keyword that seeds differential_evolution: ``rng`` where scipy has it, else ``seed``."""
+    name = "rng" if "rng" in inspect.signature(differential_evolution).parameters else "seed"
+    return {name: np.random.default_rng(seed)}
+
+
+def tune(controller, space, *, rig="ideal", plants=None, objective=None, constraints=None,
+         seed=0, method="differential_evolution", x0=None, maxiter=30, popsize=10, tol=0.01):
+    """Tune a controller's parameters by the one procedure of this module (module notes).
+
+    Parameters
+    ----------
+    controller : str
+        One of :data:`~pmctl.CONTROLLERS` (``"pbcndo"``, ``"pid"``, ``"smc"``, ...).
+    space : mapping
+        ``{"pbc.eta_gain": (low, high), "ndo.c2": (low, high), ...}``: bounds
+        (0 < low < high, in the parameter's unit) of each searched parameter,
+        searched on a log scale; a number instead of bounds holds that
+        parameter fixed (``"pbc.slope": 5.0``).
+    rig : str, mapping or Rig, default "ideal"
+        ``"ideal"``, ``"realistic"`` (:data:`~pmctl.evaluation.REALISTIC_RIG`)
+        or a :class:`~pmctl.evaluation.Rig` (or a mapping of its fields).
+    plants : str, mapping or PlantSet, optional
+        The plants and the statistic over them; default
+        :class:`~pmctl.evaluation.PlantSet` () (50 plants, +/-10 %, mean);
+        ``"nominal"``: the nominal plant alone.
+    objective : mapping or Objective, optional
+        The per-plant objective; default :class:`~pmctl.evaluation.Objective`
+        () (RMS error over 10 s).
+    constraints : mapping or Constraints, optional
+        Default :class:`Constraints` () (poles slower than 50 rad/s).
+    seed : int, default 0
+        Seed of differential evolution (the plants have their own seed).
+    method : {"differential_evolution", "nelder-mead"}, default "differential_evolution"
+        Optimiser over the log10 values.
+    x0 : mapping, optional
+        Start ``{key: value}`` of the searched parameters: a member of the
+        first population, or the Nelder-Mead start (default the geometric
+        centre of the bounds).
+    maxiter : int, default 30
+        Generations of differential evolution, or Nelder-Mead iterations.
+    popsize : int, default 10
+        Population size per searched parameter (differential evolution).
+    tol : float, default 0.01
+        Relative convergence tolerance of differential evolution.
+
+    Returns
+    -------
+    TuningResult
+        The best gains, their score, feasibility, fastest pole, per-plant
+        results and the history of every evaluation.
+
+    Examples
+    --------
+    >>> from pmctl.tuning import tune
+    >>> result = tune("pbc", {"pbc.eta_gain": (10.0, 1000.0)}, plants="nominal",
+    ...               objective={"T": 0.5}, constraints={"max_pole": None}, maxiter=1,
+    ...               popsize=3)
+    >>> len(result.history), result.feasible      # 5 members (scipy's least), 2 generations
+    (10, True)
+    """
+    rig = as_rig(rig)
+    plants = PlantSet() if plants is None else as_plants(plants)
+    objective = Objective() if objective is None else as_objective(objective)
+    if constraints is None:
+        constraints = Constraints()
+    elif isinstance(constraints, Mapping):
+        constraints = Constraints(**constraints)
+    if method not in ("differential_evolution", "nelder-mead"):
+        raise ValueError(f"method must be 'differential_evolution' or 'nelder-mead', got "
+                         f"{method!r}")
+    loop = rig_loop(controller, rig, plants)
+    searched, fixed = _parse_space(loop, space)
+    names = list(searched)
+    bounds = [(math.log10(lo), math.log10(hi)) for lo, hi in searched.values()]
+    history = []
+    best = {"score": math.inf, "scores": None}
+    penalty = constraints.penalty
+
+    def objective_function(logs):
+        values = dict(zip(names, (float(v) for v in 10.0 ** np.asarray(logs)), strict=True))
+        params = {**fixed, **values}
+        entry = {"params": values, "fastest_pole": None}
+        history.append(entry)
+        if constraints.max_pole is not None:
+            fastest = float(np.max(np.abs(loop_poles(controller, params, rig=rig,
+                                                     plants=plants))))
+            entry["fastest_pole"] = fastest
+            if fastest > constraints.max_pole:
+                entry.update(score=penalty + math.log(fastest / constraints.max_pole),
+                             status="pole cap")
+                return entry["score"]
+        scores = evaluate(loop, params, rig=rig, plants=plants, objective=objective)
+        if scores.failed:
+            why = next(f for f in scores.failures if f is not None)
+            entry.update(score=penalty + _FAILED, status=f"failed: {why}")
+        elif (constraints.max_pressure_rate is not None
+              and np.max(scores.max_pressure_rate) > constraints.max_pressure_rate):
+            ratio = np.max(scores.max_pressure_rate) / constraints.max_pressure_rate
+            entry.update(score=penalty + math.log(ratio), status="pressure rate")
+        else:
+            entry.update(score=plants.summarise(scores.score), status="ok")
+        if entry["score"] < best["score"]:
+            best.update(score=entry["score"], scores=scores)
+        return entry["score"]
+
+    start = None if x0 is None else [math.log10(float(x0[k])) for k in names]
+    if method == "differential_evolution":
+        found = differential_evolution(objective_function, bounds, maxiter=maxiter,
+                                       popsize=popsize, tol=tol, polish=False, workers=1,
+                                       x0=start, **_seeded(seed))
+    else:
+        start = [(lo + hi) / 2 for lo, hi in bounds] if start is None else start
+        found = minimize(objective_function, start, method="Nelder-Mead", bounds=bounds,
+                         options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-12})
+    gains = {k: float(10.0 ** v) for k, v in zip(names, found.x, strict=True)}
+    entry = next((h for h in reversed(history) if h["params"] == gains), None)
+    fastest = None if entry is None else entry["fastest_pole"]
+    score = float(found.fun)
+    return TuningResult(gains, {**fixed, **gains}, score,
+                        entry is not None and entry["status"] == "ok", fastest,
+                        best["scores"] if best["score"] == score else None, history,
+                        sum(h["status"] != "pole cap" for h in history), str(found.message))
 
 
 @dataclass(frozen=True)
@@ -66,7 +365,7 @@ class PIDTuning:
     evaluations: int
 
 
-def pid_poles(kp, ki, kd, *, coeffs="C", M=3.0, x_op=0.023):
+def pid_poles(kp, ki, kd, *, coeffs="C", M=3.0, x_op=X_OP):
     """Poles [rad/s] of the PID loop linearised at rest at ``x_op``, without friction.
 
     Parameters
@@ -99,12 +398,6 @@ def pid_poles(kp, ki, kd, *, coeffs="C", M=3.0, x_op=0.023):
     return ct.linearize(loop, x_eq, []).poles()
 
 
-def _ise(gains, T):
-    loop = closed_loop(pid_controller(**gains), plant=muscle_plant("C"),
-                       disturbance=friction(10.0))
-    return metrics(simulate(loop, T=T))["ise"]
-
-
 def tune_pid(start=None, *, T=10.0, max_pole=50.0, maxiter=80):
     """Tune the PID baseline by the documented procedure (module notes).
 
@@ -124,22 +417,20 @@ def tune_pid(start=None, *, T=10.0, max_pole=50.0, maxiter=80):
     PIDTuning
         Best gains found, their ISE [m^2 s], fastest pole [rad/s] and the
         number of simulations used.
+
+    Notes
+    -----
+    This is :func:`tune` with ``rig="ideal"``, the nominal plant C with 10 N
+    Coulomb friction, ``objective={"T": T, "error": "ise"}``,
+    ``constraints={"max_pole": max_pole}`` and ``method="nelder-mead"`` from
+    ``start``, over bounds (1e3 to 1e12) that the search does not reach.
     """
     start = dict(HAND_TUNED_PID if start is None else start)
-    names = ("kp", "ki", "kd")
-    count = 0
-
-    def objective(logs):
-        nonlocal count
-        gains = dict(zip(names, 10.0 ** np.asarray(logs), strict=True))
-        fastest = float(np.max(np.abs(pid_poles(**gains))))
-        if fastest > max_pole:
-            return 1.0 + math.log(fastest / max_pole)    # worse than any ISE of a stable run
-        count += 1
-        return _ise(gains, T)
-
-    x0 = np.log10([start[k] for k in names])
-    best = minimize(objective, x0, method="Nelder-Mead",
-                    options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-12})
-    gains = {k: float(10.0 ** v) for k, v in zip(names, best.x, strict=True)}
-    return PIDTuning(gains, float(best.fun), float(np.max(np.abs(pid_poles(**gains)))), count)
+    wide = (1e3, 1e12)
+    result = tune("pid", dict.fromkeys(("pid.kp", "pid.ki", "pid.kd"), wide), rig="ideal",
+                  plants=PlantSet(n=1, uncertainty=0.0, coulomb=10.0),
+                  objective=Objective(T=T, error="ise"), constraints=Constraints(max_pole),
+                  method="nelder-mead", x0={f"pid.{k}": v for k, v in start.items()},
+                  maxiter=maxiter)
+    gains = {k.partition(".")[2]: v for k, v in result.gains.items()}
+    return PIDTuning(gains, result.score, result.fastest_pole, result.simulations)
