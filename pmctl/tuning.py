@@ -45,68 +45,36 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from ._block import _unknown_message, check_params
-from .evaluation import (
-    Objective,
-    PlantSet,
-    _limits,
-    as_objective,
-    as_plants,
-    as_rig,
-    evaluate,
-    rig_loop,
-)
+from .evaluation import X_OP, evaluate, loop_poles, rig_loop
 from .friction import friction
 from .loops import closed_loop
 from .pid import TUNED_GAINS, pid_controller
 from .plant import muscle_plant
 from .reference import reference
+from .scoring import (
+    Constraints,
+    Objective,
+    PlantSet,
+    as_constraints,
+    as_objective,
+    as_plants,
+    as_rig,
+)
 from .simulate import rest_state
 
-__all__ = ["HAND_TUNED_PID", "TUNED_PID", "Constraints", "PIDTuning", "TuningResult",
-           "loop_poles", "pid_poles", "tune", "tune_pid"]
+__all__ = ["HAND_TUNED_PID", "TUNED_PID", "PIDTuning", "TuningResult", "pid_poles", "tune",
+           "tune_pid"]
 
 #: A moderate hand-tuned set [Pa/m, Pa/(m s), Pa s/m]: closed-loop poles well
 #: inside the bandwidth limit, picked by trial without an optimiser.
 HAND_TUNED_PID = {"kp": 3e6, "ki": 1e7, "kd": 5e4}
 
 #: Result of :func:`tune_pid` with its defaults, started from :data:`HAND_TUNED_PID`
-#: (101 simulations, about 4 min here); stored so that figures need not re-tune. These
+#: (101 simulations, about a minute here); stored so that figures need not re-tune. These
 #: are also :func:`~pmctl.pid_controller`'s default gains.
 TUNED_PID = TUNED_GAINS
 
-#: Operating point of the linearisation [m]: the centre of eq. 54.
-X_OP = 0.023
 _FAILED = 10.0                   # added to the penalty for a candidate whose run failed
-
-
-@dataclass(frozen=True)
-class Constraints:
-    """Limits a tuned controller must meet.
-
-    Parameters
-    ----------
-    max_pole : float or None, default 50.0
-        Bandwidth cap [rad/s]: every pole of the linearised loop
-        (:func:`loop_poles`) must have a magnitude at most this; None: no cap.
-    max_pressure_rate : float or None, default None
-        Largest pressure rate [Pa/s] allowed on any plant and sample; None: no limit.
-    penalty : float, default 1.0
-        Score of a candidate just beyond a limit; must exceed every feasible score.
-    """
-
-    max_pole: float | None = 50.0
-    max_pressure_rate: float | None = None
-    penalty: float = 1.0
-
-    def __post_init__(self):
-        for what, value in (("max_pole", self.max_pole),
-                            ("max_pressure_rate", self.max_pressure_rate)):
-            if value is not None and not (math.isfinite(value) and value > 0):
-                raise ValueError(f"constraint {what} must be a finite number > 0 or None, "
-                                 f"got {value!r}")
-        if not (math.isfinite(self.penalty) and self.penalty > 0):
-            raise ValueError(f"constraint penalty must be a finite number > 0, got "
-                             f"{self.penalty!r}")
 
 
 @dataclass
@@ -145,52 +113,6 @@ class TuningResult:
     history: list = field(repr=False)
     simulations: int = 0
     message: str = ""
-
-
-def _linearisation_params(loop, params):
-    """The overrides of controller, observer and valve blocks (not plant or friction)."""
-    roles = {b.name: getattr(getattr(b, "pmctl_block", None), "role", None) for b in loop.syslist}
-    return {k: v for k, v in params.items()
-            if roles.get(k.partition(".")[0]) in ("controller", "observer", "valve")}
-
-
-def loop_poles(controller, params=None, *, rig="ideal", plants="nominal", x_op=X_OP):
-    """Poles [rad/s] of a controller's loop linearised at rest at ``x_op``, without friction.
-
-    Parameters
-    ----------
-    controller : str
-        One of :data:`~pmctl.CONTROLLERS`.
-    params : mapping, optional
-        Overrides of the controller's, observer's and valve's parameters; keys
-        of other blocks (``plant.*``, ``friction.*``) are ignored.
-    rig : str, mapping or Rig, default "ideal"
-        Its valve, if any, is part of the linearised loop; sampling and the
-        sensor are not.
-    plants : str, mapping or PlantSet, default "nominal"
-        The nominal coefficients and mass of the plant and the controller.
-    x_op : float, default 0.023
-        Operating contraction [m].
-
-    Returns
-    -------
-    numpy.ndarray
-        Eigenvalues of ``control.linearize`` of the loop at its rest state.
-
-    Examples
-    --------
-    >>> from pmctl.tuning import loop_poles
-    >>> poles = loop_poles("smc", {"smc.slope": 12.0, "smc.switching_gain": 20.0,
-    ...                            "smc.boundary_layer": 0.05})
-    >>> sorted(round(float(p.real), 6) for p in poles)      # -K / (M phi), -Lambda
-    [-133.333333, -12.0]
-    """
-    rig = as_rig(rig)
-    loop = rig_loop(controller, rig, plants, disturbance=friction(0.0),
-                    reference=reference(lambda t: (x_op, 0.0, 0.0)))
-    params = _linearisation_params(loop, {**_limits(loop, rig), **dict(params or {})})
-    x_eq = rest_state(loop, params)
-    return ct.linearize(loop, x_eq, np.zeros(loop.ninputs), params=params).poles()
 
 
 def _parse_space(loop, space):
@@ -282,10 +204,7 @@ def tune(controller, space, *, rig="ideal", plants=None, objective=None, constra
     rig = as_rig(rig)
     plants = PlantSet() if plants is None else as_plants(plants)
     objective = Objective() if objective is None else as_objective(objective)
-    if constraints is None:
-        constraints = Constraints()
-    elif isinstance(constraints, Mapping):
-        constraints = Constraints(**constraints)
+    constraints = as_constraints(constraints)
     if method not in ("differential_evolution", "nelder-mead"):
         raise ValueError(f"method must be 'differential_evolution' or 'nelder-mead', got "
                          f"{method!r}")

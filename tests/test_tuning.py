@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from pmctl import TABLE1, metrics, rest_state
-from pmctl.evaluation import PlantSet, Rig, evaluate, rig_loop
+from pmctl.evaluation import evaluate, loop_poles, rig_loop
 from pmctl.sampled import position_sensor, simulate_sampled
-from pmctl.tuning import Constraints, loop_poles, tune
+from pmctl.scoring import Constraints, PlantSet, Rig
+from pmctl.tuning import tune
 
 M = 3.0
 
