@@ -26,7 +26,7 @@ from .plant import muscle_plant
 from .reference import reference as reference_block
 from .sampled import position_sensor, simulate_sampled
 from .scoring import Objective, as_objective, as_plants, as_rig
-from .simulate import rest_state, simulate
+from .simulate import rest_state, signal, simulate
 from .valve import pressure_valve
 
 __all__ = ["X_OP", "PlantScores", "evaluate", "loop_poles", "rig_loop", "run_sampled_members"]
@@ -74,9 +74,9 @@ def rig_loop(controller, rig="ideal", plants="nominal", *, disturbance=None, ref
         One of :data:`~pmctl.CONTROLLERS`, built by
         :func:`~pmctl.controller_blocks` on the plant set's nominal
         coefficients and mass.
-    rig : str, mapping or Rig, default "ideal"
+    rig : str, mapping or pmctl.scoring.Rig, default "ideal"
         The rig; its valve (if any) sits between controller and muscle.
-    plants : str, mapping or PlantSet, default "nominal"
+    plants : str, mapping or pmctl.scoring.PlantSet, default "nominal"
         Gives the nominal set, the mass and the friction.
     disturbance : control.NonlinearIOSystem, optional
         Another disturbance block instead of the plant set's friction.
@@ -116,41 +116,46 @@ def _limits(loop, rig):
                                                       ("P_max", rig.P_max))}
 
 
-def _continuous(loop, params, members, T):
-    """(t, e of shape (n, nt), P (n, nt), failures) of a continuous rig, one run or a batch."""
+def _stack(runs):
+    """(t, e (n, nt), P (n, nt), failures) from per-plant runs (t, e, P, failure)."""
+    t = next((run[0] for run in runs if run[0] is not None), None)
+    failures = [run[3] for run in runs]
+    if t is None:
+        return None, None, None, failures
+    nan = np.full(t.size, np.nan)
+    return (t, np.vstack([nan if run[1] is None else run[1] for run in runs]),
+            np.vstack([nan if run[2] is None else run[2] for run in runs]), failures)
+
+
+def _first_line(exc):
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def _member(members, i):
+    return {k: v[i:i + 1] for k, v in members.items()}
+
+
+def _continuous(loop, params, members, T, isolate):
+    """(t, e (n, nt), P (n, nt), failures) on a continuous rig: one run, or one batch."""
+    from .batch import simulate_batch  # noqa: PLC0415 - keeps the import of pmctl light
+
     n = len(next(iter(members.values())))
     if n == 1:
         try:
             resp = simulate(loop, T=T, params={**params, **{k: float(v[0])
                                                             for k, v in members.items()}})
         except (ValueError, ArithmeticError) as exc:
-            return None, None, None, [str(exc).splitlines()[0]]
-        return resp.time, resp.outputs[[loop.output_labels.index("e")]], resp.outputs[
-            [loop.output_labels.index("P")]], [None]
-    return _batch(loop, params, members, T)
-
-
-def _batch(loop, params, members, T):
-    from .batch import simulate_batch  # noqa: PLC0415 - keeps the import of pmctl light
-
-    n = len(next(iter(members.values())))
+            return None, None, None, [_first_line(exc)]
+        return (resp.time, signal(resp, "e")[None], signal(resp, "P")[None], [None])
     try:
         batch = simulate_batch(loop, {**params, **members}, T=T)
     except (ValueError, ArithmeticError) as exc:
-        if n == 1:
-            return None, None, None, [str(exc).splitlines()[0]]
-        half = n // 2              # a block that raised: find the member by halving
-        parts = [_batch(loop, params, {k: v[s] for k, v in members.items()}, T)
-                 for s in (slice(None, half), slice(half, None))]
-        t = next((p[0] for p in parts if p[0] is not None), None)
-        if t is None:
-            return None, None, None, parts[0][3] + parts[1][3]
-        shape = (t.size,)
-        e = np.vstack([p[1] if p[1] is not None else np.full((len(p[3]), *shape), np.nan)
-                       for p in parts])
-        P = np.vstack([p[2] if p[2] is not None else np.full((len(p[3]), *shape), np.nan)
-                       for p in parts])
-        return t, e, P, parts[0][3] + parts[1][3]
+        if not isolate:
+            return None, None, None, [_first_line(exc)] * n
+        # a block raised (H1 <= 0 in some plant): run the plants one by one to find which
+        runs = [_continuous(loop, params, _member(members, i), T, isolate) for i in range(n)]
+        return _stack([(r[0], None if r[1] is None else r[1][0],
+                        None if r[2] is None else r[2][0], r[3][0]) for r in runs])
     return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
 
 
@@ -167,7 +172,7 @@ def run_sampled_members(loop, params, members, rig, T):
         Overrides shared by all plants.
     members : mapping
         ``{"plant.F0": array of n, ...}``: the plants' own overrides.
-    rig : Rig
+    rig : pmctl.scoring.Rig
         A sampled rig (``Ts`` given).
     T : float
         Simulated time [s].
@@ -183,7 +188,7 @@ def run_sampled_members(loop, params, members, rig, T):
         None for a plant that ran, else why it failed.
     """
     n = len(next(iter(members.values())))
-    t, e, P, failures = None, [], [], []
+    runs = []
     for i in range(n):
         sensor = (position_sensor(rig.resolution, rig.noise, rig.velocity_tau,
                                   seed=rig.sensor_seed + i) if rig.resolution or rig.noise
@@ -192,22 +197,13 @@ def run_sampled_members(loop, params, members, rig, T):
             resp = simulate_sampled(loop, T=T, Ts=rig.Ts, sensor=sensor, params={
                 **params, **{k: float(v[i]) for k, v in members.items()}})
         except (ValueError, ArithmeticError) as exc:
-            failures.append(str(exc).splitlines()[0])
-            e.append(None)
-            P.append(None)
+            runs.append((None, None, None, _first_line(exc)))
             continue
-        t = resp.time
-        e.append(resp.outputs[loop.output_labels.index("e")])
-        P.append(resp.outputs[loop.output_labels.index("P")])
-        failures.append(None)
-    if t is None:
-        return None, None, None, failures
-    nan = np.full(t.size, np.nan)
-    return (t, np.vstack([nan if x is None else x for x in e]),
-            np.vstack([nan if x is None else x for x in P]), failures)
+        runs.append((resp.time, signal(resp, "e"), signal(resp, "P"), None))
+    return _stack(runs)
 
 
-def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None):
+def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, isolate=True):
     """Score one set of parameter values on every plant of a set.
 
     Parameters
@@ -216,12 +212,17 @@ def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None):
         The loop, from :func:`rig_loop` with the same ``rig`` and ``plants``.
     params : mapping
         Overrides shared by all plants (gains: ``{"pbc.eta_gain": 80.0}``).
-    rig : str, mapping or Rig, default "ideal"
-        Where the loop runs (see :class:`Rig`).
-    plants : str, mapping or PlantSet, default "nominal"
-        The plants (see :class:`PlantSet`).
-    objective : mapping or Objective, optional
-        What a run scores; default :class:`Objective` ().
+    rig : str, mapping or pmctl.scoring.Rig, default "ideal"
+        Where the loop runs (see :class:`~pmctl.scoring.Rig`).
+    plants : str, mapping or pmctl.scoring.PlantSet, default "nominal"
+        The plants (see :class:`~pmctl.scoring.PlantSet`).
+    objective : mapping or pmctl.scoring.Objective, optional
+        What a run scores; default :class:`~pmctl.scoring.Objective` ().
+    isolate : bool, default True
+        When a block raises for one plant of a batch (H1 <= 0, say), rerun
+        the plants one by one so that only that plant fails; False: every
+        plant of the batch fails (what :func:`~pmctl.tuning.tune` uses, as one
+        failed plant rejects a candidate anyway).
 
     Returns
     -------
@@ -243,7 +244,7 @@ def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None):
     if rig.sampled:
         t, e, P, failures = run_sampled_members(loop, params, members, rig, objective.T)
     else:
-        t, e, P, failures = _continuous(loop, params, members, objective.T)
+        t, e, P, failures = _continuous(loop, params, members, objective.T, isolate)
     n = plants.n
     if t is None:
         nan = np.full(n, np.nan)
@@ -281,10 +282,10 @@ def loop_poles(controller, params=None, *, rig="ideal", plants="nominal", x_op=X
     params : mapping, optional
         Overrides of the controller's, observer's and valve's parameters; keys
         of other blocks (``plant.*``, ``friction.*``) are ignored.
-    rig : str, mapping or Rig, default "ideal"
+    rig : str, mapping or pmctl.scoring.Rig, default "ideal"
         Its valve, if any, is part of the linearised loop; sampling and the
         sensor are not.
-    plants : str, mapping or PlantSet, default "nominal"
+    plants : str, mapping or pmctl.scoring.PlantSet, default "nominal"
         The nominal coefficients and mass of the plant and the controller.
     x_op : float, default 0.023
         Operating contraction [m].

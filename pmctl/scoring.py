@@ -254,7 +254,7 @@ class Constraints:
     ----------
     max_pole : float or None, default 50.0
         Bandwidth cap [rad/s]: every pole of the linearised loop
-        (:func:`loop_poles`) must have a magnitude at most this; None: no cap.
+        (:func:`~pmctl.evaluation.loop_poles`) must have a magnitude at most this; None: no cap.
     max_pressure_rate : float or None, default None
         Largest pressure rate [Pa/s] allowed on any plant and sample; None: no limit.
     penalty : float, default 1.0

@@ -4,7 +4,7 @@ r"""One tuning procedure for every controller, and the PID baseline's gains from
 by the same procedure:
 
 1. the loop is the controller on the nominal muscle of a
-   :class:`~pmctl.evaluation.PlantSet`, on a :class:`~pmctl.evaluation.Rig`
+   :class:`~pmctl.scoring.PlantSet`, on a :class:`~pmctl.scoring.Rig`
    (ideal, or with valve, sampling and sensor), tracking eq. 54;
 2. each parameter of ``space`` is searched between its bounds on a log10
    scale, by scipy's differential evolution (seeded, no final polish, one
@@ -12,7 +12,7 @@ by the same procedure:
 3. a candidate is first checked against the bandwidth cap: every pole of
    the loop linearised at rest at x = 23 mm, on the nominal plant without
    friction, in continuous time (with the rig's valve), must be slower than
-   ``max_pole`` [rad/s] (:func:`loop_poles`);
+   ``max_pole`` [rad/s] (:func:`~pmctl.evaluation.loop_poles`);
 4. then it runs on every plant (:func:`~pmctl.evaluation.evaluate`); its
    score is the plant set's statistic of the per-plant objective; a largest
    pressure rate above ``max_pressure_rate`` [Pa/s] on any plant, or a
@@ -93,7 +93,7 @@ class TuningResult:
         Whether they meet every constraint and ran on every plant.
     fastest_pole : float or None
         Magnitude of their fastest linearised pole [rad/s] (None without a cap).
-    plant_scores : PlantScores or None
+    plant_scores : pmctl.evaluation.PlantScores or None
         Their per-plant results (None if no candidate was simulated).
     history : list of dict
         Every evaluation in order: ``params``, ``score``, ``fastest_pole`` and
@@ -159,18 +159,18 @@ def tune(controller, space, *, rig="ideal", plants=None, objective=None, constra
         (0 < low < high, in the parameter's unit) of each searched parameter,
         searched on a log scale; a number instead of bounds holds that
         parameter fixed (``"pbc.slope": 5.0``).
-    rig : str, mapping or Rig, default "ideal"
-        ``"ideal"``, ``"realistic"`` (:data:`~pmctl.evaluation.REALISTIC_RIG`)
-        or a :class:`~pmctl.evaluation.Rig` (or a mapping of its fields).
-    plants : str, mapping or PlantSet, optional
+    rig : str, mapping or pmctl.scoring.Rig, default "ideal"
+        ``"ideal"``, ``"realistic"`` (:data:`~pmctl.scoring.REALISTIC_RIG`)
+        or a :class:`~pmctl.scoring.Rig` (or a mapping of its fields).
+    plants : str, mapping or pmctl.scoring.PlantSet, optional
         The plants and the statistic over them; default
-        :class:`~pmctl.evaluation.PlantSet` () (50 plants, +/-10 %, mean);
+        :class:`~pmctl.scoring.PlantSet` () (50 plants, +/-10 %, mean);
         ``"nominal"``: the nominal plant alone.
-    objective : mapping or Objective, optional
-        The per-plant objective; default :class:`~pmctl.evaluation.Objective`
+    objective : mapping or pmctl.scoring.Objective, optional
+        The per-plant objective; default :class:`~pmctl.scoring.Objective`
         () (RMS error over 10 s).
-    constraints : mapping or Constraints, optional
-        Default :class:`Constraints` () (poles slower than 50 rad/s).
+    constraints : mapping or pmctl.scoring.Constraints, optional
+        Default :class:`~pmctl.scoring.Constraints` () (poles slower than 50 rad/s).
     seed : int, default 0
         Seed of differential evolution (the plants have their own seed).
     method : {"differential_evolution", "nelder-mead"}, default "differential_evolution"
@@ -229,7 +229,8 @@ def tune(controller, space, *, rig="ideal", plants=None, objective=None, constra
                 entry.update(score=penalty + math.log(fastest / constraints.max_pole),
                              status="pole cap")
                 return entry["score"]
-        scores = evaluate(loop, params, rig=rig, plants=plants, objective=objective)
+        scores = evaluate(loop, params, rig=rig, plants=plants, objective=objective,
+                          isolate=False)
         if scores.failed:
             why = next(f for f in scores.failures if f is not None)
             entry.update(score=penalty + _FAILED, status=f"failed: {why}")

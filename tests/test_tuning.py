@@ -131,3 +131,19 @@ def test_bad_settings_name_the_quantity(kwargs, message):
                 "plants": "nominal", **kwargs}
     with pytest.raises(ValueError, match=message):
         tune(settings.pop("controller"), settings.pop("space"), **settings)
+
+
+def test_a_plant_whose_controller_raises_fails_alone_or_fails_the_batch():
+    plants = PlantSet(n=3, uncertainty=0.0, coulomb=0.0)
+    members = plants.members()
+    members["plant.F0"][1] = 3000.0        # pulls the mass to where the law's H1 <= 0
+    object.__setattr__(plants, "_members", members)
+    loop = rig_loop("pbc", "ideal", plants)
+    alone = evaluate(loop, {}, plants=plants, objective={"T": 2.0})
+    assert [f is None for f in alone.failures] == [True, False, True]
+    assert "H1" in alone.failures[1]
+    # the exact nominal model without friction tracks eq. 54 with e = 0
+    assert alone.score[[0, 2]] == pytest.approx([0.0, 0.0], abs=1e-9)
+    together = evaluate(loop, {}, plants=plants, objective={"T": 2.0}, isolate=False)
+    assert np.isnan(together.score).all()
+    assert together.failed
