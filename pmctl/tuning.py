@@ -140,6 +140,18 @@ def _parse_space(loop, space):
     return searched, fixed
 
 
+def _start(x0, searched):
+    """log10 of the start ``x0``, which must give every searched parameter inside its bounds."""
+    if not isinstance(x0, Mapping) or set(x0) != set(searched):
+        raise ValueError(f"x0 must give a value for each searched parameter "
+                         f"({', '.join(searched)}), got {x0!r}")
+    for key, (low, high) in searched.items():
+        if not low <= float(x0[key]) <= high:
+            raise ValueError(f"x0 of {key} must lie within its bounds [{low:g}, {high:g}], got "
+                             f"{x0[key]!r}")
+    return [math.log10(float(x0[k])) for k in searched]
+
+
 def _seeded(seed):
     """Keyword that seeds differential_evolution: ``rng`` where scipy has it, else ``seed``."""
     name = "rng" if "rng" in inspect.signature(differential_evolution).parameters else "seed"
@@ -244,7 +256,7 @@ def tune(controller, space, *, rig="ideal", plants=None, objective=None, constra
             best.update(score=entry["score"], scores=scores)
         return entry["score"]
 
-    start = None if x0 is None else [math.log10(float(x0[k])) for k in names]
+    start = None if x0 is None else _start(x0, searched)
     if method == "differential_evolution":
         found = differential_evolution(objective_function, bounds, maxiter=maxiter,
                                        popsize=popsize, tol=tol, polish=False, workers=1,

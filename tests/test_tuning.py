@@ -124,6 +124,8 @@ def test_rig_loop_has_the_valve_and_rest_state():
     ({"objective": {"error": "rms"}}, r"objective error must be one of"),
     ({"constraints": {"max_pole": 0.0}}, r"constraint max_pole must be"),
     ({"method": "bfgs"}, r"method must be"),
+    ({"x0": {"pbc.eta_gain": 5.0}}, r"x0 of pbc.eta_gain must lie within its bounds \[1, 2\]"),
+    ({"x0": {"pbc.slope": 1.5}}, r"x0 must give a value for each searched parameter"),
     ({"controller": "lqr"}, r"controller must be one of"),
 ])
 def test_bad_settings_name_the_quantity(kwargs, message):
