@@ -41,7 +41,7 @@ def smc_controller(coeffs="C", *, M=3.0, g=9.81, slope=30.0, switching_gain=30.0
         it must exceed the disturbance and model error for the surface to be
         reached.
     boundary_layer : float, default 0.1
-        Half-width phi [m/s], > 0, of the boundary layer |s| <= phi in which
+        Half-width phi [m/s], > 0, of the boundary layer abs(s) <= phi in which
         the switching term is linear (sat instead of sign, no chattering).
     P_min, P_max : float, default 0 and 600e3
         Pressure limits [Pa]; 0 <= P_min < P_max.
@@ -78,10 +78,10 @@ def smc_controller(coeffs="C", *, M=3.0, g=9.81, slope=30.0, switching_gain=30.0
 
         M \dot s = -K\,\mathrm{sat}(s / \phi) + d
 
-    so without disturbance: inside the layer (|s| <= phi) s decays with the
-    time constant M phi / K; outside it, |s| falls at the rate K / M and
-    reaches the layer after M (|s(0)| - phi) / K. A constant d leaves
-    s = phi d / K and e = phi d / (K Lambda) (for |d| < K). Linearised at
+    so without disturbance: inside the layer (abs(s) <= phi) s decays with the
+    time constant M phi / K; outside it, abs(s) falls at the rate K / M and
+    reaches the layer after M (abs(s(0)) - phi) / K. A constant d leaves
+    s = phi d / K and e = phi d / (K Lambda) (for abs(d) < K). Linearised at
     rest inside the layer the loop has the poles -Lambda and -K / (M phi).
     A state where H1 = F1 - B1 x' - K1 x <= 0 raises ValueError.
 
