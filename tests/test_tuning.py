@@ -1,13 +1,25 @@
 """The tuning procedure: known optima, constraints, rigs and plant sets, on small cases."""
 
+import math
+
 import numpy as np
 import pytest
+from scipy.optimize import minimize
 
-from pmctl import TABLE1, metrics, rest_state
+from pmctl import (
+    TABLE1,
+    closed_loop,
+    friction,
+    metrics,
+    muscle_plant,
+    pid_controller,
+    rest_state,
+    simulate,
+)
 from pmctl.evaluation import evaluate, loop_poles, rig_loop
 from pmctl.sampled import position_sensor, simulate_sampled
 from pmctl.scoring import Constraints, PlantSet, Rig
-from pmctl.tuning import tune
+from pmctl.tuning import HAND_TUNED_PID, pid_poles, tune, tune_pid
 
 M = 3.0
 
@@ -149,3 +161,25 @@ def test_a_plant_whose_controller_raises_fails_alone_or_fails_the_batch():
     together = evaluate(loop, {}, plants=plants, objective={"T": 2.0}, isolate=False)
     assert np.isnan(together.score).all()
     assert together.failed
+
+
+def test_tune_pid_is_the_documented_nelder_mead_procedure_step_for_step():
+    """tune_pid through tune() against the procedure written out by hand (as it was before)."""
+    names, count, T = ("kp", "ki", "kd"), [0], 2.0
+
+    def objective(logs):
+        gains = dict(zip(names, 10.0 ** np.asarray(logs), strict=True))
+        fastest = float(np.max(np.abs(pid_poles(**gains))))
+        if fastest > 50.0:
+            return 1.0 + math.log(fastest / 50.0)
+        count[0] += 1
+        loop = closed_loop(pid_controller(**gains), plant=muscle_plant("C"),
+                           disturbance=friction(10.0))
+        return metrics(simulate(loop, T=T))["ise"]
+
+    by_hand = minimize(objective, np.log10([HAND_TUNED_PID[k] for k in names]),
+                       method="Nelder-Mead", options={"maxiter": 6, "xatol": 1e-3, "fatol": 1e-12})
+    result = tune_pid(T=T, maxiter=6)
+    assert result.gains == {k: float(10.0 ** v) for k, v in zip(names, by_hand.x, strict=True)}
+    assert result.ise == by_hand.fun
+    assert result.evaluations == count[0]
