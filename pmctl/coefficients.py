@@ -42,8 +42,6 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ._vector import any_true
-
 __all__ = [
     "COEFFICIENT_KEYS",
     "COEFFICIENT_UNITS",
@@ -203,14 +201,20 @@ def spring_breakpoint(coeffs: Mapping[str, float]) -> float:
     """
     slope_gap = coeffs["Kn1"] - coeffs["Km1"]
     offset_gap = coeffs["Km0"] - coeffs["Kn0"]
-    parallel = slope_gap == 0.0
-    one_range = parallel & (offset_gap == 0.0)
-    if any_true(parallel & ~one_range):
-        raise ValueError(
-            "spring coefficients Km1 and Kn1 must differ unless the two spring lines are "
-            "equal (Km0 = Kn0 and Km1 = Kn1, a one-range law): two distinct parallel lines "
-            "never meet at a breakpoint pressure P*"
-        )
     if np.ndim(slope_gap) == 0:
-        return math.inf if one_range else offset_gap / slope_gap
-    return np.where(one_range, np.inf, offset_gap / np.where(parallel, 1.0, slope_gap))
+        if slope_gap != 0.0:
+            return offset_gap / slope_gap
+        if offset_gap == 0.0:
+            return math.inf
+        raise ValueError(_PARALLEL)
+    parallel = slope_gap == 0.0
+    if not parallel.any():                      # the usual case, kept cheap for batch runs
+        return offset_gap / slope_gap
+    if np.any(parallel & (offset_gap != 0.0)):
+        raise ValueError(_PARALLEL)
+    return np.where(parallel, np.inf, offset_gap / np.where(parallel, 1.0, slope_gap))
+
+
+_PARALLEL = ("spring coefficients Km1 and Kn1 must differ unless the two spring lines are "
+             "equal (Km0 = Kn0 and Km1 = Kn1, a one-range law): two distinct parallel lines "
+             "never meet at a breakpoint pressure P*")

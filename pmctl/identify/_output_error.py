@@ -75,7 +75,7 @@ class Problem:
         s = self.static
         stacked = {k: np.array([c[k] for c in sets]) for k in COEFFICIENT_KEYS}
         force = net_muscle_force(s["P"][:, None], s["x"][:, None], 0.0, stacked)
-        return (force - s["F"][:, None]) / s["sigma"]
+        return (force - s["F"][:, None]) / np.reshape(s["sigma"], (-1, 1))
 
 
 def finite(x):
@@ -277,14 +277,25 @@ def _with_ties(problem, keys, values):
 
 
 def pressure_noise_level(raw, filtered, cutoff, dt):
-    """Standard deviation [Pa] of white pressure noise from what the filter removed.
+    """White pressure noise [Pa] in what the filter removed, and the signal it removed [Pa].
 
-    Above the cutoff a band-limited profile has no content, so the removed part
-    is noise; it holds the fraction 1 - cutoff / f_Nyquist of white noise's variance.
+    White noise has a flat spectrum: its level is read off the upper half of the
+    band (far from any excitation), E|X_k|^2 = n sigma^2 for the discrete Fourier
+    transform X of n samples. What the filter removed between the cutoff and
+    twice it, beyond that level, is pressure *signal* the filter took away.
     """
-    nyquist = 0.5 / dt
     removed = raw - filtered
-    return float(np.sqrt(np.mean(removed**2) / max(1.0 - cutoff / nyquist, 1e-3)))
+    n = removed.size
+    power = np.abs(np.fft.rfft(removed)) ** 2
+    f = np.fft.rfftfreq(n, dt)
+    nyquist = 0.5 / dt
+    sigma = math.sqrt(float(np.mean(power[f > 0.5 * nyquist])) / n)
+    near = (f > cutoff) & (f < 2.0 * cutoff)
+    in_band = 2.0 * float(np.sum(power[near])) / n**2           # mean square in the band
+    noise = 2.0 * sigma**2 * near.sum() / n                       # white noise's share
+    # the noise's share scatters by noise / sqrt(bins): only an excess beyond that counts
+    excess = in_band - noise - 3.0 * noise / math.sqrt(max(near.sum(), 1))
+    return sigma, math.sqrt(max(excess, 0.0))
 
 
 def _input_noise(problem, solution, noise, smooth, realisations, seed):

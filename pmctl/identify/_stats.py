@@ -136,3 +136,22 @@ def warn_correlated(est: Estimates, centres=None, stacklevel=3) -> list:
                       "pressure range, or fix one of them.",
                       IdentifiabilityWarning, stacklevel=stacklevel)
     return pairs
+
+
+def warn_undetermined(est: Estimates, typical, stacklevel=3) -> list:
+    """Warn about coefficients whose 95 % interval is wider than their typical size.
+
+    ``typical`` maps a name to the size the coefficient has in a muscle of this
+    scale; an interval as wide as that means the data hardly see the coefficient
+    (for example deflation damping in a record that only inflates).
+    """
+    loose = []
+    for name, (low, high) in est.intervals.items():
+        if np.isfinite(high - low) and 0.5 * (high - low) > typical[name]:
+            loose.append(name)
+            warnings.warn(f"coefficient {name} is hardly seen by these data: its 95 % interval "
+                          f"[{low:.4g}, {high:.4g}] is wider than its typical size "
+                          f"{typical[name]:.3g}; record more (for a deflation coefficient: "
+                          "deflate too), or fix it", IdentifiabilityWarning,
+                          stacklevel=stacklevel)
+    return loose

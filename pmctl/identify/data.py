@@ -11,7 +11,6 @@ it was recorded in.
 from __future__ import annotations
 
 import csv
-import math
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -162,12 +161,12 @@ def read_measurements(data, *, required=("t", "P", "x"), columns=None, units=Non
             raise ValueError(f"column {column!r} has a non-finite value at row {row}: "
                              f"{values[row]!r}")
         out[quantity] = values * UNITS[quantity][unit]
-    lengths = {q: v.size for q, v in out.items()}
-    if len(set(lengths.values())) > 1:
-        (q1, n1), (q2, n2) = sorted(lengths.items(), key=lambda kv: kv[1])[::len(lengths) - 1]
-        raise ValueError(f"columns must have equal lengths: {names[q1]!r} has {n1} rows, "
-                         f"{names[q2]!r} has {n2}")
-    n = next(iter(lengths.values()), 0)
+    first = next(iter(out))
+    n = out[first].size
+    for quantity, values in out.items():
+        if values.size != n:
+            raise ValueError(f"columns must have equal lengths: {names[quantity]!r} has "
+                             f"{values.size} rows, {names[first]!r} has {n}")
     if n < min_rows:
         raise ValueError(f"{n} rows of data; at least {min_rows} are needed")
     if "t" in out:
@@ -194,10 +193,3 @@ def _check_pressure(P, column, unit):
                       UserWarning, stacklevel=3)
 
 
-def uniform_step(t) -> float | None:
-    """The sample interval [s] if ``t`` is uniform within 1e-6 relative, else None."""
-    step = np.diff(t)
-    if step.size == 0:
-        return None
-    mean = float(np.mean(step))
-    return mean if math.isclose(step.min(), step.max(), rel_tol=1e-6) else None

@@ -25,7 +25,7 @@ low-pass filtered (zero phase, Butterworth of order 8 applied forward and
 backward) at ``pressure_cutoff``, by default half the lowest natural frequency
 sqrt(K / M) / (2 pi) of the loaded muscle over the record's pressures. An
 excitation from :func:`~pmctl.identify.excitation` with a bandwidth under a
-tenth of that frequency passes unchanged; a record should start and end with
+twelfth of that frequency passes unchanged; a record should start and end with
 the pressure held for a second or so (as :func:`~pmctl.identify.excitation`'s
 do), since the filter cannot know the pressure beyond the record's ends.
 """
@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,7 +55,7 @@ from ._output_error import (
     pressure_noise_level,
     solve,
 )
-from ._stats import Estimates, warn_correlated
+from ._stats import Estimates, warn_correlated, warn_undetermined
 from .data import read_measurements
 from .provenance import source_entry
 from .static import StaticFit
@@ -228,13 +229,26 @@ def _filtered(data, cutoff):
 
 
 def _pressure_noise(setting, data, filtered, cutoff):
-    """Standard deviation of each record's pressure noise [Pa] (0: not accounted for)."""
+    """Standard deviation of each record's pressure noise [Pa] (0: not accounted for).
+
+    Warns when the filter removed pressure signal as well as noise.
+    """
+    if cutoff is not None:
+        for i, (d, f) in enumerate(zip(data, filtered, strict=True)):
+            _sigma, signal = pressure_noise_level(d["P"], f["P"], cutoff,
+                                                 float(np.mean(np.diff(d["t"]))))
+            if signal > 1.0:
+                warnings.warn(
+                    f"the pressure filter at {cutoff:.3g} Hz removes about {signal:.3g} Pa "
+                    f"(RMS) of record {i}'s pressure signal, not only noise; that biases the "
+                    "fit. Use an excitation slower than a twelfth of the muscle's natural "
+                    "frequency, or set pressure_cutoff", UserWarning, stacklevel=3)
     if setting is None or setting == 0:
         return [0.0] * len(data)
     if setting == "auto":
         if cutoff is None:
             return [0.0] * len(data)
-        return [pressure_noise_level(d["P"], f["P"], cutoff, float(np.mean(np.diff(d["t"]))))
+        return [pressure_noise_level(d["P"], f["P"], cutoff, float(np.mean(np.diff(d["t"]))))[0]
                 for d, f in zip(data, filtered, strict=True)]
     if not (isinstance(setting, (int, float)) and math.isfinite(setting) and setting > 0):
         raise ValueError(f"pressure_noise must be 'auto', None or a standard deviation > 0 Pa, "
@@ -253,6 +267,16 @@ def _fit_initial_state(problem, data):
     q0 = np.array([data["x_measured"][0] / scale, 0.0])
     best = least_squares(fun, q0, method="lm", xtol=1e-12, ftol=1e-12)
     return fun(best.x) + data["x_measured"]
+
+
+def _typical(problem, values):
+    """The fitted values with each damping coefficient replaced by 0.
+
+    A damping coefficient's typical size is then that of a damping ratio of 0.3,
+    not its own value, which may be near 0.
+    """
+    return np.array([0.0 if k.startswith("B") else v
+                     for k, v in zip(problem.free, values, strict=True)])
 
 
 def _scales(problem, values):
@@ -294,7 +318,7 @@ def _ties(base, free):
 
 def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=None, bounds=None,
                 damping="velocity", v_blend=1e-3, pressure_cutoff="auto", pressure_noise="auto",
-                realisations=100, seed=0, max_step=1e-3, columns=None, units=None):
+                realisations=100, seed=0, max_step=2e-3, columns=None, units=None):
     """Fit coefficients of eq. 12-16 to records of pressure and contraction with a mass.
 
     Parameters
@@ -334,8 +358,10 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
         Noise realisations for that covariance.
     seed : int, default 0
         Seed of the noise realisations.
-    max_step : float, default 1e-3
-        Longest integration step [s].
+    max_step : float, default 2e-3
+        Longest integration step [s] of the fourth-order Runge-Kutta replay;
+        on Table 1's muscle its error is about 2e-9 m at 2 ms and 1e-10 m at
+        1 ms (pass 1e-3 or less to check a fit on noise-free data).
     columns, units : mapping, optional
         Column names and units, as for :func:`~pmctl.identify.read_measurements`.
 
@@ -403,7 +429,7 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     problem = Problem(
         filtered, masses, float(g), base, free, damping, float(v_blend), float(max_step), ties,
         np.array([max(position_noise_level(d["x"], d["t"]), 1e-12) for d in data]),
-        {**static.points, "sigma": static.residual_rms} if refits_static else None)
+        static.points if refits_static else None)
     values = equation_error_start(problem)
     values = np.array([float((start or {}).get(k, v)) for k, v in zip(free, values, strict=True)])
     solution = solve(problem, values, _scales(problem, values), bounds)
@@ -417,6 +443,8 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     est = Estimates(free, coeff_values, cov[:n_free, :n_free], dof)
     P_mean = float(np.mean(np.concatenate([d["P"] for d in filtered])))
     warn_correlated(est, dict.fromkeys(("F0", "Km0", "Kn0", "B0i", "B0d"), P_mean))
+    warn_undetermined(est, dict(zip(free, _scales(problem, _typical(problem, coeff_values)),
+                                    strict=True)))
     residuals = solution.dynamic_residual(problem)
     rms_all = float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)))
     fitted = [rec["x_measured"] + part for rec, part in zip(filtered, residuals, strict=True)]

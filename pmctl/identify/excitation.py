@@ -2,7 +2,7 @@
 
 Three kinds, all starting and ending with a hold at the lowest pressure, so
 that the mass is at rest when the record starts and the record's ends are
-flat, and all smoothed by a Gaussian kernel of
+flat, all reaching the highest pressure, and all smoothed by a Gaussian kernel of
 time constant 1 / (2 pi bandwidth), so that the profile has practically no
 content above four times ``bandwidth``:
 
@@ -18,10 +18,12 @@ content above four times ``bandwidth``:
     Ramps up and down across the range, a period of 2 / bandwidth: constant
     pressure rates, inflation and deflation of equal length.
 
-Keep ``bandwidth`` below a tenth of the loaded muscle's natural frequency
-sqrt(K / M) / (2 pi) (about 4 Hz for Table 1 with 3 kg): the dynamic fit then
-low-pass filters the measured pressure between the two without touching the
-profile, which keeps pressure-sensor noise from driving the model's resonance.
+Keep ``bandwidth`` below a twelfth of the loaded muscle's lowest natural
+frequency sqrt(K / M) / (2 pi) over the pressure range (4.3 Hz for Table 1
+with 3 kg, so 0.36 Hz): the dynamic fit low-pass filters the measured pressure
+at half that frequency, which keeps pressure-sensor noise from driving the
+model's resonance, and the profile's content above six bandwidths is below
+1e-8 of its own, so the filter leaves it alone.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ def _positive(name, value, unit):
 
 
 def excitation_profile(kind="steps", P_range=(150e3, 420e3), T=20.0, seed=0, *, dt=1e-3,
-                       bandwidth=0.4, hold=2.0, settle=1.0):
+                       bandwidth=0.25, hold=2.0, settle=1.0):
     """The profile of :func:`excitation` as arrays ``(t, P)`` [s, Pa].
 
     Parameters
@@ -70,7 +72,7 @@ def excitation_profile(kind="steps", P_range=(150e3, 420e3), T=20.0, seed=0, *, 
     settle = max(0.0, float(settle))
     t = dt * np.arange(math.floor(T / dt + 1e-9) + 1)
     sigma = 1.0 / (2.0 * math.pi * bandwidth)                 # Gaussian kernel [s]
-    margin = settle + 4.0 * sigma                             # the kernel reaches 4 sigma
+    margin = settle + 4.0 * sigma + 2.0 * dt                  # the kernel reaches 4 sigma
     if T <= 2.0 * margin + hold:
         raise ValueError(f"duration T must exceed {2.0 * margin + hold:g} s for these holds "
                          f"and this bandwidth, got {T:g} s")
@@ -88,11 +90,14 @@ def excitation_profile(kind="steps", P_range=(150e3, 420e3), T=20.0, seed=0, *, 
         P = low + (high - low) * (1.0 - np.abs(2.0 * ((after / period) % 1.0) - 1.0))
     P[(t < margin) | (t > T - margin)] = low
     P = gaussian_filter1d(P, sigma / dt, mode="nearest", truncate=4.0)
+    # smoothing rounds the peaks: stretch the profile back over the whole range (an affine
+    # map, so the spectrum keeps its shape and the flat ends stay at the lowest pressure)
+    P = low + (P - low) * (high - low) / max(float(P.max()) - low, 1e-12)
     return t, np.clip(P, low, high)
 
 
 def excitation(kind="steps", P_range=(150e3, 420e3), T=20.0, seed=0, *, dt=1e-3,
-               bandwidth=0.4, hold=2.0, settle=1.0):
+               bandwidth=0.25, hold=2.0, settle=1.0):
     """A pressure profile to play on a rig: the input of an identification experiment.
 
     Parameters
@@ -108,10 +113,10 @@ def excitation(kind="steps", P_range=(150e3, 420e3), T=20.0, seed=0, *, dt=1e-3,
         Seed of the random levels of ``"steps"``.
     dt : float, default 1e-3
         Sample interval [s] of the profile.
-    bandwidth : float, default 0.4
+    bandwidth : float, default 0.25
         Highest frequency [Hz] the profile should contain (Gaussian smoothing
-        with time constant 1 / (2 pi bandwidth)); keep it under a tenth of the
-        loaded muscle's natural frequency.
+        with time constant 1 / (2 pi bandwidth)); keep it under a twelfth of
+        the loaded muscle's lowest natural frequency.
     hold : float, default 2.0
         How long each level of ``"steps"`` is held [s].
     settle : float, default 1.0

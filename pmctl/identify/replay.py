@@ -5,11 +5,14 @@ by a record's pressure, for the current coefficients and for each of their
 perturbations (the columns of a finite-difference Jacobian), and for several
 records. All of them are *members* of one stacked state, integrated together
 by the classical fourth-order Runge-Kutta method on each record's own sample
-grid (each sample interval split into equal steps no longer than ``max_step``).
-The pressure is taken as linear between samples, so every Runge-Kutta stage
-sees the input exactly and the input's kinks fall on step boundaries; a step in
-which the pressure crosses the spring law's breakpoint P* is split at the
-crossing, where the law has a kink. The block function is
+grid: each sample interval split into equal steps no longer than ``max_step``,
+the pressure linear in between, so that every stage sees the input exactly and
+its kinks fall on step boundaries; or, for uniform samples much closer than
+``max_step`` (a 1 kHz record and 2 ms steps), an even number of samples per
+step, the stages at actual samples and the samples in between from the cubic
+Hermite interpolant through the step's ends. A step in which the pressure
+crosses the spring law's breakpoint P* is split at the crossing, where the law
+has a kink. The block function is
 called on arrays of members, as in :mod:`pmctl.batch`.
 """
 
@@ -24,6 +27,42 @@ from ..coefficients import spring_breakpoint
 from ..plant import muscle_plant
 
 __all__ = ["Replay", "replay"]
+
+
+def _stepping(records, max_step):
+    """(stride, n_sub): samples per step when uniform samples are short, else steps per sample.
+
+    Records sampled uniformly at one interval much shorter than ``max_step`` are
+    stepped over ``stride`` (even) samples at a time; otherwise every sample
+    interval is split into ``n_sub`` equal steps no longer than ``max_step``.
+    """
+    steps = [np.diff(r["t"]) for r in records]
+    first = float(steps[0][0])
+    uniform = all(math.isclose(d.min(), first, rel_tol=1e-9)
+                  and math.isclose(d.max(), first, rel_tol=1e-9) for d in steps)
+    stride = 2 * int(max_step / first / 2 + 1e-9) if uniform else 0
+    if stride >= 2:
+        return stride, 1
+    return 1, max(1, math.ceil(max(float(d.max()) for d in steps) / max_step - 1e-9))
+
+
+def _steps(t, P, stride, n_sub):
+    """Runge-Kutta steps over one record: start, length and the pressure at the three stages."""
+    if stride > 1:
+        pad = -(t.size - 1) % stride              # hold the last pressure to a whole step
+        dt = t[1] - t[0]
+        t = np.concatenate([t, t[-1] + dt * np.arange(1, pad + 1)])
+        P = np.concatenate([P, np.full(pad, P[-1])])
+        a = np.arange(0, t.size - 1, stride)
+        return {"t": t[a], "h": t[a + stride] - t[a], "pa": P[a], "pm": P[a + stride // 2],
+                "pb": P[a + stride]}
+    dt = np.diff(t)
+    frac = np.arange(n_sub) / n_sub
+    h = np.repeat(dt / n_sub, n_sub)
+    slope = np.repeat(np.diff(P) / dt, n_sub)
+    pa = (P[:-1, None] + np.diff(P)[:, None] * frac).ravel()
+    return {"t": (t[:-1, None] + dt[:, None] * frac).ravel(), "h": h, "pa": pa,
+            "pm": pa + 0.5 * slope * h, "pb": pa + slope * h}
 
 
 @dataclass(frozen=True)
@@ -62,7 +101,8 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
     damping : str, default "velocity"
         Inflation/deflation rule of the plant (see :mod:`pmctl.model`).
     max_step : float, default 1e-3
-        Longest Runge-Kutta step [s]; a longer sample interval is split.
+        Longest Runge-Kutta step [s]; a longer sample interval is split, shorter
+        uniform ones are stepped over in pairs (or fours, ...).
 
     Returns
     -------
@@ -71,55 +111,69 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
     """
     plant = muscle_plant(damping=damping)
     f = plant.updfcn
-    record_of_member = np.asarray(record_of_member)
-    n_members = record_of_member.size
+    m = np.asarray(record_of_member)
+    n_members = m.size
     by_rate = damping == "pressure_rate"
-    dt_max = max(float(np.max(np.diff(r["t"]))) for r in records)
-    n_sub = max(1, math.ceil(dt_max / max_step - 1e-9))
     lengths = [r["t"].size for r in records]
-    n_int = max(lengths) - 1
-    # per record and interval (padded with zero-length intervals): start time, step, pressure
-    t0 = np.zeros((n_int, len(records)))
-    h = np.zeros_like(t0)
-    p_start = np.zeros_like(t0)
-    p_slope = np.zeros_like(t0)
-    for i, rec in enumerate(records):
-        t, P = rec["t"], rec["P"]
-        k = t.size - 1
-        t0[:k, i], h[:k, i] = t[:-1], np.diff(t) / n_sub
-        p_start[:k, i], p_start[k:, i] = P[:-1], P[-1]
-        p_slope[:k, i] = np.diff(P) / np.diff(t)
+    stride, n_sub = _stepping(records, max_step)
+    plan = [_steps(r["t"], r["P"], stride, n_sub) for r in records]
+    n_steps = max(p["h"].size for p in plan)
+    # per step and record, padded with zero-length steps: start, length, stage pressures
+    grid = {key: np.zeros((n_steps, len(records))) for key in ("t", "h", "pa", "pm", "pb")}
+    for i, p in enumerate(plan):
+        k = p["h"].size
+        for key, values in grid.items():
+            values[:k, i] = p[key]
+        for key in ("pa", "pm", "pb"):
+            grid[key][k:, i] = records[i]["P"][-1]
     X = np.array([np.asarray(x0, float), np.asarray(v0, float)])
-    out = np.zeros((n_int + 1, n_members))
+    out = np.zeros((max(lengths), n_members))
     out[0] = X[0]
     zeros = np.zeros(n_members)
-    m = record_of_member
     p_star = np.broadcast_to(spring_breakpoint(
         {k: params[f"plant.{k}"] for k in ("Km0", "Km1", "Kn0", "Kn1")}), (n_members,))
 
-    def rk4(X, ts, hs, pa, slope):
+    def rk4(X, ts, hs, pa, pm, pb):
+        rate = (pb - pa) / np.where(hs > 0.0, hs, 1.0)
+
         def inputs(P):
-            return np.array([P, zeros, slope]) if by_rate else np.array([P, zeros])
-        pm, pb = pa + slope * (0.5 * hs), pa + slope * hs
+            return np.array([P, zeros, rate]) if by_rate else np.array([P, zeros])
         k1 = f(ts, X, inputs(pa), params)
         k2 = f(ts + 0.5 * hs, X + 0.5 * hs * k1, inputs(pm), params)
         k3 = f(ts + 0.5 * hs, X + 0.5 * hs * k2, inputs(pm), params)
         k4 = f(ts + hs, X + hs * k3, inputs(pb), params)
         return X + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    for k in range(n_int):
-        hk, tk, pk, sk = h[k, m], t0[k, m], p_start[k, m], p_slope[k, m]
-        for j in range(n_sub):
-            ts, pa = tk + j * hk, pk + sk * (j * hk)
-            # the spring law has a kink at P*: a step that crosses it is split there, so
-            # that Runge-Kutta keeps its order (the kink costs it two orders otherwise)
-            cross = (pa - p_star) * (pa + sk * hk - p_star) < 0.0
-            if cross.any():
-                tau = np.where(cross, (p_star - pa) / np.where(cross, sk, 1.0), hk)
-                X = rk4(X, ts, tau, pa, sk)
-                X = rk4(X, ts + tau, hk - tau, pa + sk * tau, sk)
-            else:
-                X = rk4(X, ts, hk, pa, sk)
-        out[k + 1] = X[0]
+    last = 0
+    for k in range(n_steps):
+        hk, tk = grid["h"][k, m], grid["t"][k, m]
+        pa, pm, pb = grid["pa"][k, m], grid["pm"][k, m], grid["pb"][k, m]
+        # the spring law has a kink at P*: a step that crosses it is split there, so that
+        # Runge-Kutta keeps its order (the kink costs it two orders otherwise)
+        cross = (pa - p_star) * (pb - p_star) < 0.0
+        X_old = X
+        if cross.any():
+            frac = np.where(cross, (p_star - pa) / np.where(cross, pb - pa, 1.0), 1.0)
+            p_cut = pa + frac * (pb - pa)
+            X = rk4(X, tk, frac * hk, pa, 0.5 * (pa + p_cut), p_cut)
+            X = rk4(X, tk + frac * hk, (1.0 - frac) * hk, p_cut, 0.5 * (p_cut + pb), pb)
+        else:
+            X = rk4(X, tk, hk, pa, pm, pb)
+        if stride == 1:
+            if (k + 1) % n_sub == 0:
+                last += 1
+                out[last] = X[0]
+        else:
+            # samples inside the step from the cubic Hermite through x and v at its ends
+            # (as accurate as the Runge-Kutta step itself)
+            for j in range(1, stride + 1):
+                if last + 1 >= out.shape[0]:
+                    break
+                s = j / stride
+                h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+                h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+                last += 1
+                out[last] = (h00 * X_old[0] + h10 * hk * X_old[1] + h01 * X[0]
+                             + h11 * hk * X[1])
     members = [np.flatnonzero(m == i) for i in range(len(records))]
     return Replay([out[:n, idx] for n, idx in zip(lengths, members, strict=True)], members)

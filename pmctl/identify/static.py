@@ -26,6 +26,7 @@ gives the standard errors and 95 % intervals (Student t).
 from __future__ import annotations
 
 import datetime as _dt
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,7 +34,7 @@ from matplotlib.figure import Figure
 from scipy.optimize import least_squares, minimize_scalar
 
 from ..coefficient_files import CoefficientSet
-from ._stats import Estimates, estimates, warn_correlated
+from ._stats import Estimates, IdentifiabilityWarning, estimates, warn_correlated
 from .data import read_measurements
 from .provenance import source_entry
 
@@ -62,7 +63,8 @@ class StaticFit:
     residual_rms : float
         RMS of measured minus fitted force [N].
     points : dict
-        The points used, ``{"P": Pa, "x": m, "F": N, "residual": N}``.
+        The points used, ``{"P": Pa, "x": m, "F": N, "residual": N, "sigma": N}``,
+        ``sigma`` being each point's estimated force noise.
     spring : str
         ``"two-range"`` or ``"one-range"``.
     """
@@ -142,21 +144,23 @@ def _design(P, x, p_star):
     return np.column_stack([np.ones_like(P), P, -x, -x * P, -x * hinge])
 
 
-def _linear_fit(A, F):
-    scale = np.linalg.norm(A, axis=0)
+def _linear_fit(A, F, sw):
+    """Weighted least squares (row weights ``sw``^2): coefficients and unweighted residual."""
+    Aw = A * sw[:, None]
+    scale = np.linalg.norm(Aw, axis=0)
     scale[scale == 0.0] = 1.0
-    theta, *_ = np.linalg.lstsq(A / scale, F, rcond=None)
+    theta, *_ = np.linalg.lstsq(Aw / scale, F * sw, rcond=None)
     theta = theta / scale
     return theta, F - A @ theta
 
 
-def _profile(P, x, F):
-    """Breakpoint that minimises the residual, by a grid then Brent's method."""
+def _profile(P, x, F, sw):
+    """Breakpoint that minimises the weighted residual, by a grid then Brent's method."""
     low, high = float(P.min()), float(P.max())
 
     def rss(p_star):
-        _, res = _linear_fit(_design(P, x, p_star), F)
-        return float(res @ res)
+        _, res = _linear_fit(_design(P, x, p_star), F, sw)
+        return float((res * sw) @ (res * sw))
 
     grid = np.linspace(low, high, 201)
     values = [rss(p) for p in grid]
@@ -167,10 +171,10 @@ def _profile(P, x, F):
     return float(found.x) if found.fun <= values[best] else float(grid[best])
 
 
-def _two_range(P, x, F):
-    """(F0, F1, Km0, Km1, Kn1, P*), its Jacobian and residual at the least-squares optimum."""
-    p_star = _profile(P, x, F)
-    theta, _ = _linear_fit(_design(P, x, p_star), F)
+def _two_range(P, x, F, sw):
+    """(F0, F1, Km0, Km1, Kn1, P*), the model's Jacobian and the residual at the optimum."""
+    p_star = _profile(P, x, F, sw)
+    theta, _ = _linear_fit(_design(P, x, p_star), F, sw)
     F0, F1, Km0, Km1, dK1 = theta
     start = np.array([F0, F1, Km0, Km1, Km1 + dK1, p_star])
     scale = np.maximum(np.abs(start), 1e-12)
@@ -186,15 +190,48 @@ def _two_range(P, x, F):
                              x * (Kn1 - Km1) * (P > p_star)])
         return J * scale
 
-    polished = least_squares(lambda q: model(q) - F, start / scale, jac=jac, method="lm",
+    polished = least_squares(lambda q: (model(q) - F) * sw, start / scale,
+                             jac=lambda q: jac(q) * sw[:, None], method="lm",
                              xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    q = polished.x if polished.cost <= 0.5 * np.sum((model(start / scale) - F) ** 2) \
+    q = polished.x if polished.cost <= 0.5 * np.sum(((model(start / scale) - F) * sw) ** 2) \
         else start / scale
     return q * scale, jac(q) / scale, F - model(q)
 
 
-def fit_static(data, *, spring="two-range", P_range=None, damping=None, columns=None,
-               units=None):
+def _fit(P, x, F, spring, sw):
+    """One weighted fit: parameters, model Jacobian, residual, and the Table 1 coefficients."""
+    if spring == "two-range":
+        q, J, residual = _two_range(P, x, F, sw)
+        F0, F1, Km0, Km1, Kn1, p_star = q
+        Kn0 = Km0 + (Km1 - Kn1) * p_star
+        values = {"F0": F0, "F1": F1, "Km0": Km0, "Km1": Km1, "Kn0": Kn0, "Kn1": Kn1}
+        return q, J, residual, values
+    A = _design(P, x, 0.0)[:, :4]
+    theta, residual = _linear_fit(A, F, sw)
+    F0, F1, K0, K1 = theta
+    return theta, A, residual, {"F0": F0, "F1": F1, "Km0": K0, "Km1": K1, "Kn0": K0, "Kn1": K1}
+
+
+def held_pressure_noise(P):
+    """Standard deviation [Pa] of recorded pressure about its held levels (pooled)."""
+    levels = [P[i] for i in pressure_levels(P) if i.size > 1]
+    n = sum(level.size - 1 for level in levels)
+    return float(np.sqrt(sum(np.sum((lv - lv.mean()) ** 2) for lv in levels) / n)) if n else 0.0
+
+
+def _weights(P, x, residual, values, sigma_P):
+    """Row weights 1 / sqrt(sigma_F^2 + (H1 sigma_P)^2): force noise plus pressure noise."""
+    from ..model import spring_coefficients  # noqa: PLC0415
+
+    _, K1 = spring_coefficients(P, values)
+    H1 = values["F1"] - K1 * x                     # dF/dP at rest
+    part = (H1 * sigma_P) ** 2
+    sigma_F2 = max(float(np.mean(residual**2 - part)), 1e-6 * float(np.mean(residual**2)))
+    return 1.0 / np.sqrt(sigma_F2 + part)
+
+
+def fit_static(data, *, spring="two-range", P_range=None, damping=None, pressure_noise="auto",
+               columns=None, units=None):
     """Fit F0, F1 and the spring law to force measured at rest at held pressures.
 
     Parameters
@@ -210,6 +247,10 @@ def fit_static(data, *, spring="two-range", P_range=None, damping=None, columns=
         Use only points with P_range[0] <= P <= P_range[1] [Pa].
     damping : mapping, optional
         ``B0i, B1i, B0d, B1d`` to put into the returned set (default 0).
+    pressure_noise : float, "auto" or None, default "auto"
+        Standard deviation [Pa] of the recorded pressure about the held one;
+        "auto": pooled from the spread within each held level; None: not
+        accounted for (ordinary least squares).
     columns, units : mapping, optional
         Column names and units, as for :func:`~pmctl.identify.read_measurements`.
 
@@ -229,7 +270,10 @@ def fit_static(data, *, spring="two-range", P_range=None, damping=None, columns=
     Notes
     -----
     The residual is F_measured - (F0 + F1 P - K(P) x); see the module notes
-    for the two-range parametrisation and the breakpoint search.
+    for the two-range parametrisation and the breakpoint search. A recorded
+    pressure's noise moves the force by dF/dP = F1 - K1 x, so each point is
+    weighted by 1 / (sigma_F^2 + (dF/dP sigma_P)^2), sigma_F estimated from the
+    residual (two reweighting passes after ordinary least squares).
 
     Examples
     --------
@@ -259,32 +303,35 @@ def fit_static(data, *, spring="two-range", P_range=None, damping=None, columns=
     if levels < (4 if spring == "two-range" else 2):
         raise ValueError(f"the {spring} spring law needs points at {4 if n_coeffs == 6 else 2} "
                          f"or more held pressures (two per line), got {levels}")
+    # ordinary least squares, then weighted by each point's noise: the force sensor's,
+    # plus the pressure sensor's through dF/dP (its share grows with the muscle's F1)
+    sw = np.ones_like(P)
+    q, J, residual, values = _fit(P, x, F, spring, sw)
+    sigma_P = held_pressure_noise(P) if pressure_noise == "auto" else float(pressure_noise or 0)
+    if sigma_P > 0.0:
+        for _ in range(2):
+            sw = _weights(P, x, residual, values, sigma_P)
+            q, J, residual, values = _fit(P, x, F, spring, sw)
     if spring == "two-range":
-        q, J, residual = _two_range(P, x, F)
-        F0, F1, Km0, Km1, Kn1, p_star = q
-        Kn0 = Km0 + (Km1 - Kn1) * p_star
+        p_star = q[-1]
         G = np.zeros((7, 6))
         G[[0, 1, 2, 3, 5, 6], [0, 1, 2, 3, 4, 5]] = 1.0
-        G[4] = [0.0, 0.0, 1.0, p_star, -p_star, Km1 - Kn1]      # d Kn0 / d (.)
-        est = estimates(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1", "P_star"), q, -J, residual,
-                        transform=(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1", "P_star"),
-                                   [F0, F1, Km0, Km1, Kn0, Kn1, p_star], G))
-        values = {"F0": F0, "F1": F1, "Km0": Km0, "Km1": Km1, "Kn0": Kn0, "Kn1": Kn1}
+        G[4] = [0.0, 0.0, 1.0, p_star, -p_star, values["Km1"] - values["Kn1"]]   # d Kn0 / d(.)
+        names = ("F0", "F1", "Km0", "Km1", "Kn0", "Kn1", "P_star")
+        reported = [*values.values(), p_star]
     else:
-        A = _design(P, x, 0.0)[:, :4]
-        theta, residual = _linear_fit(A, F)
-        F0, F1, K0, K1 = theta
         G = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1],
                       [0, 0, 1, 0], [0, 0, 0, 1]], float)
-        est = estimates(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1"), theta, -A, residual,
-                        transform=(("F0", "F1", "Km0", "Km1", "Kn0", "Kn1"),
-                                   [F0, F1, K0, K1, K0, K1], G))
-        values = {"F0": F0, "F1": F1, "Km0": K0, "Km1": K1, "Kn0": K0, "Kn1": K1}
+        names, reported = tuple(values), list(values.values())
+    est = estimates(names, q, -J * sw[:, None], residual * sw,
+                    transform=(names, reported, G))
     # a spring line is seen through K x: its middle pressure is weighted by x^2
     below = P < (p_star if spring == "two-range" else np.inf)
     centres = {"F0": P.mean(), "Km0": _weighted_mean(P, x**2, below),
                "Kn0": _weighted_mean(P, x**2, ~below)}
     warn_correlated(_without_derived(est, spring), centres)
+    if spring == "two-range":
+        _warn_parallel(est)
     rms = float(np.sqrt(np.mean(residual**2)))
     coeffs = CoefficientSet(
         {**values, **_NO_DAMPING, **dict(damping or {})},
@@ -293,7 +340,21 @@ def fit_static(data, *, spring="two-range", P_range=None, damping=None, columns=
                     "sources": [source_entry(data)], "static_residual_rms_N": rms,
                     "static_points": int(P.size),
                     "fitted": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")})
-    return StaticFit(coeffs, est, rms, {"P": P, "x": x, "F": F, "residual": residual}, spring)
+    sigma = 1.0 / sw if sigma_P > 0.0 else np.full_like(P, rms)
+    return StaticFit(coeffs, est, rms, {"P": P, "x": x, "F": F, "residual": residual,
+                                        "sigma": sigma}, spring)
+
+
+def _warn_parallel(est):
+    """Warn when the two spring lines' slopes do not differ significantly."""
+    i, j = est.names.index("Km1"), est.names.index("Kn1")
+    gap = est.values[j] - est.values[i]
+    sd = np.sqrt(est.covariance[i, i] + est.covariance[j, j] - 2 * est.covariance[i, j])
+    if not abs(gap) > 3.0 * sd:
+        warnings.warn(f"the two spring lines' slopes differ by {gap:.3g} N/(m Pa), within "
+                      f"{abs(gap) / sd:.2g} standard errors of none: the breakpoint P* is not "
+                      "determined by these data and the per-line intervals are not reliable; "
+                      "fit spring='one-range'", IdentifiabilityWarning, stacklevel=3)
 
 
 def _weighted_mean(values, weights, where):

@@ -42,9 +42,11 @@ def example_muscle(scale=1.0, *, one_range=False, seed=0):
     -------
     CoefficientSet
         Drawn around Table 1's shape: force threshold 100-160 kPa, force gain
-        0.8-1.2 x scale x 720e-6 N/Pa, spring 1.5-3.5 kN/m x scale at 100, P*
-        (200-350 kPa) and 600 kPa, damping 10-40 N s/m x scale at 100 and
-        600 kPa for inflation and for deflation, each a straight line in P.
+        0.8-1.2 x scale x 720e-6 N/Pa; a spring of K* = 1.5-3.5 kN/m x scale at
+        P* (200-350 kPa), 2-4 K* at 100 kPa and 1.5-3 K* at 600 kPa (one line:
+        from the 100 kPa value to the 600 kPa value); damping 10-40 N s/m x
+        scale at 100 and 600 kPa for inflation and for deflation, each a
+        straight line in P.
 
     Examples
     --------
@@ -59,7 +61,8 @@ def example_muscle(scale=1.0, *, one_range=False, seed=0):
     F1 = scale * 720e-6 * rng.uniform(0.8, 1.2)
     F0 = -F1 * rng.uniform(100e3, 160e3)
     P_lo, P_hi = 100e3, 600e3
-    k_lo, k_mid, k_hi = scale * rng.uniform(1.5e3, 3.5e3, 3)
+    k_mid = scale * rng.uniform(1.5e3, 3.5e3)
+    k_lo, k_hi = k_mid * rng.uniform(2.0, 4.0), k_mid * rng.uniform(1.5, 3.0)
     if one_range:
         K1 = (k_hi - k_lo) / (P_hi - P_lo)
         spring = {"Km0": k_lo - K1 * P_lo, "Km1": K1, "Kn0": k_lo - K1 * P_lo, "Kn1": K1}
@@ -193,6 +196,7 @@ def synthetic_record(coeffs, profile, *, M, g=9.81, damping="velocity", noise=No
     inputs = np.vstack([P, np.zeros_like(P)] + ([rate] if damping == "pressure_rate" else []))
     resp = simulate(plant, T=float(t[-1] - t[0]), dt=float(t[1] - t[0]), x0=[x0, 0.0],
                     inputs=inputs, rtol=1e-12, atol=1e-14)
-    record = {"t": t, "P": P, "x": resp.states[0]}
+    x = np.array(resp.states[0], dtype=float)
+    record = {"t": t, "P": P, "x": x}
     noisy = measurement_noise(record, noise, seed) if noise else dict(record)
-    return {**noisy, "P_true": P, "x_true": resp.states[0]}
+    return {**noisy, "P_true": P, "x_true": x}

@@ -1,0 +1,113 @@
+"""Dynamic fit: exact on noise-free records, honest and predictive with rig-like noise."""
+
+import warnings
+
+import numpy as np
+import pytest
+from identify_cases import MUSCLES, STATIC_PRESSURES, inside, records
+from matplotlib.figure import Figure
+
+from pmctl import COEFFICIENT_KEYS, TABLE1
+from pmctl.identify import (
+    RIG_NOISE,
+    IdentifiabilityWarning,
+    excitation_profile,
+    fit_dynamic,
+    fit_static,
+    measurement_noise,
+    synthetic_record,
+    synthetic_static,
+)
+
+DAMPING = ("B0i", "B1i", "B0d", "B1d")
+NO_DAMPING = dict.fromkeys(DAMPING, 0.0)
+
+
+@pytest.mark.slow
+def test_noise_free_records_give_table1_damping_to_1e_6():
+    # static coefficients exact, damping unknown (0): the four damping coefficients come back
+    fit = fit_dynamic(list(records(-1)), M=[3.0, 6.0], static={**TABLE1["C"], **NO_DAMPING},
+                      pressure_cutoff=None, max_step=1e-3)
+    for key in DAMPING:
+        assert fit.coeffs[key] == pytest.approx(TABLE1["C"][key], rel=1e-6), key
+    assert fit.residual_rms < 1e-9
+
+
+@pytest.mark.slow
+def test_noise_free_joint_fit_of_a_one_line_muscle_to_1e_6():
+    _name, coeffs, spring, mass = MUSCLES[1]
+    static = fit_static(synthetic_static(coeffs, STATIC_PRESSURES), spring=spring)
+    free = [k for k in COEFFICIENT_KEYS if k not in ("Kn0", "Kn1")]   # one line: Kn is Km
+    fit = fit_dynamic(list(records(1)), M=[mass, 2 * mass], static=static, free=free,
+                      pressure_cutoff=None, max_step=1e-3)
+    for key in COEFFICIENT_KEYS:
+        assert fit.coeffs[key] == pytest.approx(coeffs[key], rel=1e-6), key
+
+
+@pytest.fixture(scope="module")
+def noisy_fit():
+    """Muscle 'half' (0.5 x Table 1): noisy static test and two noisy records, all refitted."""
+    _name, coeffs, spring, mass = MUSCLES[0]
+    static = fit_static(measurement_noise(synthetic_static(coeffs, STATIC_PRESSURES), RIG_NOISE,
+                                          seed=11), spring=spring)
+    truth = records(0, dt=1e-3)
+    noisy = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(truth)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        fit = fit_dynamic(noisy, M=[mass, 2 * mass], static=static, free=COEFFICIENT_KEYS)
+    return coeffs, mass, static, fit
+
+
+@pytest.mark.slow
+def test_noisy_fit_is_honest_and_predicts_a_held_out_record(noisy_fit):
+    coeffs, mass, _, fit = noisy_fit
+    assert all(inside(fit, coeffs, COEFFICIENT_KEYS).values())
+    # the pressure noise is accounted for: the residual is the position noise and what
+    # 1 kPa of pressure noise moves the model by, not model error
+    assert fit.pressure_noise == pytest.approx((1e3, 1e3), rel=0.05)
+    profile = excitation_profile("steps", (100e3, 600e3), T=10.0, dt=1e-3, seed=5)
+    held = synthetic_record(coeffs, profile, M=mass, noise=RIG_NOISE, seed=99)
+    check = fit.validate(held, M=mass)
+    assert check.rms_error < 3 * RIG_NOISE["x"]
+    assert check.max_abs_error < 15 * RIG_NOISE["x"]
+
+
+@pytest.mark.slow
+def test_damping_only_fit_carries_the_static_uncertainty(noisy_fit):
+    coeffs, mass, static, joint = noisy_fit
+    truth = records(0, dt=1e-3)
+    noisy = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(truth)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        fit = fit_dynamic(noisy, M=[mass, 2 * mass], static=static)
+    # static F and K held at their noisy values: the damping absorbs part of their error,
+    # and its intervals say so (wider than those of the joint fit, and containing the truth)
+    assert all(inside(fit, coeffs, DAMPING).values())
+    for key in DAMPING:
+        assert fit.stderr[key] > joint.stderr[key]
+
+
+def test_a_record_without_deflation_cannot_identify_the_deflation_damping():
+    t = np.arange(0.0, 4.0, 2e-3)
+    rising = (t, 150e3 + 50e3 * t)                       # inflation only
+    record = synthetic_record("C", rising, M=3.0, noise={"x": 10e-6})
+    with pytest.warns(IdentifiabilityWarning, match="B0d is hardly seen by these data"):
+        fit_dynamic(record, M=3.0, static="C", pressure_cutoff=None,
+                    free=("B0i", "B0d"))
+
+
+def test_plot_and_bad_arguments():
+    record = {k: v[:1500] for k, v in records(-1)[0].items()}
+    fit = fit_dynamic(record, M=3.0, static="C", free=("B0i",), pressure_cutoff=None)
+    assert isinstance(fit.plot(), Figure)
+    with pytest.raises(ValueError, match=r"M must be one mass > 0 kg or one per record \(1\)"):
+        fit_dynamic(record, M=[3.0, 4.0], static="C")
+    with pytest.raises(ValueError, match="free must be distinct coefficients"):
+        fit_dynamic(record, M=3.0, static="C", free=("B2",))
+    with pytest.raises(ValueError, match="without static coefficients every coefficient"):
+        fit_dynamic(record, M=3.0, free=("B0i",))
+    uneven = {**record, "t": record["t"] * (1.0 + 0.1 * record["t"])}
+    with pytest.raises(ValueError, match="pressure filter needs uniformly sampled records"):
+        fit_dynamic(uneven, M=3.0, static="C", free=("B0i",))
+    with pytest.raises(ValueError, match="the spring law is one line"):
+        fit_dynamic(record, M=3.0, static=MUSCLES[1][1], free=("Kn0",))
