@@ -97,6 +97,11 @@ class BlockInfo:
         The local names of the design parameters a user tunes (``eta_gain``,
         ``kp``, ``c2``, ...), as opposed to the nominal model and limits; what a
         tuner searches over and an interactive tool shows as sliders.
+    options : mapping
+        The choices made when the block was built that are not parameters:
+        ``"law"`` (the factory, e.g. ``"pbc_controller"``) and its structural
+        keywords (``"damping"``, ``"feedforward"``, ``"derivative"``); what a
+        code generator needs besides the parameters.
     """
 
     name: str
@@ -107,6 +112,7 @@ class BlockInfo:
     feedthrough: bool | tuple = True
     elementwise: bool = True
     gains: tuple = ()
+    options: Mapping[str, object] = field(default_factory=dict)
 
     def __post_init__(self):
         unknown = [g for g in self.gains if g not in self.bounds]

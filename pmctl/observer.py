@@ -100,6 +100,7 @@ def ndo(coeffs="C", *, M=3.0, g=9.81, c1=1.0, c2=600.0, damping="velocity", v_bl
         relations=coefficient_relations,
         rest_state=rest_state,
         gains=("c2",),
+        options={"law": "ndo", "damping": damping},
         feedthrough=("x", "v", "x_ref", "v_ref"),
     )
 

@@ -102,6 +102,7 @@ def pbc_controller(coeffs="C", *, M=3.0, g=9.81, eta_gain=50.0, slope=1.0, stiff
                 **PRESSURE_BOUNDS, "v_blend": BLEND_BOUND},
         relations=_relations,
         gains=("eta_gain", "slope", "stiffness"),
+        options={"law": "pbc_controller", "damping": damping},
     )
 
     def outfcn(t, state, u, params):

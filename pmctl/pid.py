@@ -110,6 +110,8 @@ def pid_controller(kp=TUNED_GAINS["kp"], ki=TUNED_GAINS["ki"], kd=TUNED_GAINS["k
                 **COEFFICIENT_BOUNDS, "M": MASS_BOUND, "g": GRAVITY_BOUND, **PRESSURE_BOUNDS},
         relations=_relations,
         gains=("kp", "ki", "kd"),
+        options={"law": "pid_controller", "feedforward": bool(feedforward),
+                 "derivative": derivative},
         rest_state=lambda op, local: [0.0] + ([op["x_ref"] - op["x"]] if filtered else []),
         feedthrough=("x", "x_ref") if filtered else True,
     )

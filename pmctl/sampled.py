@@ -149,9 +149,11 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
         End time [s].
     Ts : float, default 0.01
         Sample period [s] of the digital blocks (the paper's 10 ms interval).
-    digital : list of str, optional
+    digital : list of str or pmctl.codegen.CompiledController, optional
         Names of the blocks run at the samples; default the blocks with the
-        role controller or observer.
+        role controller or observer. A compiled controller
+        (:func:`pmctl.codegen.build`) runs in place of the loop's controller
+        and observer blocks (software in the loop).
     sensor : PositionSensor, optional
         What the digital blocks read as ``x`` and ``v``; default the true
         plant signals at the sample.
@@ -183,6 +185,9 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
     >>> resp.time.size
     101
     """
+    if hasattr(digital, "simulate_sampled"):     # compiled code (pmctl.codegen): its own loop
+        return digital.simulate_sampled(sys, T, Ts=Ts, sensor=sensor, x0=x0, params=params,
+                                        method=method, rtol=rtol, atol=atol)
     T = _positive("end time T", T, "s")
     Ts = _positive("sample period Ts", Ts, "s")
     check_params(sys, params)

@@ -1,0 +1,25 @@
+"""Take a controller to the rig: C code, a software-in-the-loop check and an FMU.
+
+:func:`generate_c` writes C99 code of a :func:`~pmctl.pbc_controller` (with or
+without its :func:`~pmctl.ndo`) or a :func:`~pmctl.pid_controller` that does at
+every sample what :mod:`pmctl.sampled` does with the Python blocks, with the
+blocks' parameters. :func:`build` compiles it with the system's C compiler and
+loads it; ``simulate_sampled(loop, digital=compiled)`` runs the compiled
+controller in place of the Python blocks (software in the loop, SIL).
+:func:`export_fmu` wraps the same C as an FMI 2.0 Co-Simulation FMU.
+"""
+
+from .build import CompiledController, CompilerError, build, find_compiler
+from .fmu import export_fmu
+from .generate import REALS, GeneratedCode, generate_c
+
+__all__ = [
+    "REALS",
+    "CompiledController",
+    "CompilerError",
+    "GeneratedCode",
+    "build",
+    "export_fmu",
+    "find_compiler",
+    "generate_c",
+]

@@ -1,0 +1,338 @@
+"""Compile generated code with the system's C compiler and call it from Python (ctypes)."""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+from collections import namedtuple
+from pathlib import Path
+
+from .generate import GeneratedCode
+
+__all__ = ["FLAGS", "STATUS", "CompiledController", "CompilerError", "StepResult", "build",
+           "compile_c", "find_compiler"]
+
+#: Flags of every build: C99, every warning an error, and no floating-point contraction
+#: (a fused multiply-add would round differently from Python).
+FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off")
+
+#: Meaning of the status codes returned by ``<prefix>_step``.
+STATUS = {
+    0: "ok",
+    1: "control-law denominator H1 = F1 - B1 v - K1 x <= 0 N/Pa: last pressure held",
+    2: "an input is not finite: last outputs held, states kept",
+    3: "spring lines parallel but distinct (Km1 = Kn1, Km0 != Kn0): last pressure held",
+}
+
+#: What :meth:`CompiledController.step` returns: the status code, P [Pa] and d_hat [N]
+#: (None without an observer).
+StepResult = namedtuple("StepResult", ["status", "P", "d_hat"])
+
+_INPUTS = ("x", "v", "x_ref", "v_ref", "a_ref")
+
+
+class CompilerError(RuntimeError):
+    """No C compiler was found, or it rejected the code (its message is included)."""
+
+
+def find_compiler():
+    """The C compiler builds use: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on the PATH.
+
+    Returns
+    -------
+    str or None
+        Path of the compiler, or None if there is none.
+
+    Examples
+    --------
+    >>> from pmctl.codegen import find_compiler
+    >>> compiler = find_compiler()      # e.g. '/usr/bin/cc', or None without a compiler
+    """
+    names = [shlex.split(os.environ["CC"])[0]] if os.environ.get("CC") else []
+    for name in [*names, "cc", "gcc", "clang"]:
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def compile_c(sources, output, *, cc=None, opt="-O2", include=(), shared=True, extra=()):
+    """Compile C files with :data:`FLAGS` into a shared library (or an object file).
+
+    Parameters
+    ----------
+    sources : list of path-like
+        The ``.c`` files.
+    output : path-like
+        File to write.
+    cc : str, optional
+        Compiler; default :func:`find_compiler`.
+    opt : str, default "-O2"
+        Optimisation flag.
+    include : list of path-like
+        Extra include folders.
+    shared : bool, default True
+        A shared library (``-shared -fPIC``, linked with libm); False: an object file (``-c``).
+    extra : list of str
+        More flags.
+
+    Returns
+    -------
+    pathlib.Path
+        ``output``.
+
+    Raises
+    ------
+    CompilerError
+        Without a compiler, or if it fails (its output is the message).
+    """
+    cc = cc or find_compiler()
+    if cc is None:
+        raise CompilerError("no C compiler found: install cc, gcc or clang, or set CC")
+    mode = ["-fPIC", "-shared"] if shared else ["-c"]
+    command = [cc, *FLAGS, opt, *mode, *extra, *(f"-I{d}" for d in include),
+               *map(str, sources), "-o", str(output), *(["-lm"] if shared else [])]
+    result = subprocess.run(command, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        raise CompilerError(f"{' '.join(command)} failed:\n{result.stderr.strip()}")
+    return Path(output)
+
+
+def _library_suffix():
+    return {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
+
+
+def build(code, *, cc=None, opt="-O2", prefix=None):
+    """Compile generated code into a shared library and load it.
+
+    Parameters
+    ----------
+    code : GeneratedCode or path-like
+        What :func:`~pmctl.codegen.generate_c` returned, or its ``out_dir``.
+    cc : str, optional
+        C compiler; default :func:`find_compiler`.
+    opt : str, default "-O2"
+        Optimisation flag.
+    prefix : str, optional
+        Which controller of ``out_dir`` (when it holds several).
+
+    Returns
+    -------
+    CompiledController
+        The loaded controller; ``simulate_sampled(loop, digital=compiled)`` runs it
+        in a loop.
+
+    Raises
+    ------
+    CompilerError
+        Without a compiler, or if the code does not compile warning-free.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pmctl import closed_loop
+    >>> from pmctl.codegen import build, generate_c
+    >>> compiled = build(generate_c(closed_loop("pbcndo"), Ts=0.01, out_dir=tempfile.mkdtemp()))
+    >>> compiled.init(0.023, 0.0, 0.023, 0.0, 0.0)
+    >>> result = compiled.step(0.023, 0.0, 0.023, 0.0, 0.0)    # at rest on x_ref = 23 mm
+    >>> result.status, round(result.P / 1e3, 1), result.d_hat
+    (0, 265.6, 0.0)
+    """
+    if not isinstance(code, GeneratedCode):
+        code = GeneratedCode.load(code, prefix)
+    text = code.source.read_bytes() + code.header.read_bytes() + " ".join(
+        [*FLAGS, opt, str(cc)]).encode()
+    digest = hashlib.sha256(text).hexdigest()[:12]
+    # a new file name for new code: a process loads each library path only once
+    library = code.directory / f"lib{code.prefix}-{digest}{_library_suffix()}"
+    if not library.is_file():
+        compile_c([code.source], library, cc=cc, opt=opt, include=[code.directory])
+    return CompiledController(code, library)
+
+
+def _structure(name, fields):
+    return type(name, (ctypes.Structure,), {"_fields_": fields})
+
+
+class CompiledController:
+    """A generated controller compiled and loaded, called through ctypes.
+
+    Parameters
+    ----------
+    code : GeneratedCode
+        What was compiled.
+    library : path-like
+        The shared library.
+
+    Notes
+    -----
+    It holds one parameter struct (``<prefix>_default_params`` at load) and one
+    state; :meth:`step` calls ``<prefix>_step`` on them. Passed as
+    ``digital=`` to :func:`pmctl.sampled.simulate_sampled` it replaces the
+    Python controller and observer of the loop (:meth:`simulate_sampled`).
+    """
+
+    def __init__(self, code, library):
+        self.code, self.library = code, Path(library)
+        real = ctypes.c_double if code.real == "double" else ctypes.c_float
+        self._real = real
+        blocks = {b: _structure(f"{b}_params", [(k.partition(".")[2], real)
+                                                for k in code.params if k.startswith(f"{b}.")])
+                  for b in code.blocks}
+        self._Params = _structure("params", [("Ts", real)] + [(b, blocks[b])
+                                                              for b in code.blocks])
+        stateful = {}
+        for key in code.states:
+            stateful.setdefault(key.partition(".")[0], []).append((key.partition(".")[2], real))
+        self._State = _structure("state", [(b, _structure(f"{b}_state", f))
+                                           for b, f in stateful.items()]
+                                 + [("P", real)] + ([("d_hat", real)]
+                                                    if "d_hat" in code.outputs else []))
+        self._Inputs = _structure("inputs", [(k, real) for k in _INPUTS])
+        self._Outputs = _structure("outputs", [(k, real) for k in code.outputs])
+        lib = ctypes.CDLL(str(self.library))
+        self._lib = lib
+        p = code.prefix
+        P = ctypes.POINTER
+        for name, args, res in (
+                ("default_params", [P(self._Params)], None),
+                ("init", [P(self._State), P(self._Params), P(self._Inputs)], None),
+                ("reset", [P(self._State)], None),
+                ("step", [P(self._State), P(self._Params), P(self._Inputs), P(self._Outputs)],
+                 ctypes.c_int)):
+            function = getattr(lib, f"{p}_{name}")
+            function.argtypes, function.restype = args, res
+            setattr(self, f"_{name}", function)
+        self._params = self._Params()
+        self._default_params(ctypes.byref(self._params))
+        self._state = self._State()
+        self._in, self._out = self._Inputs(), self._Outputs()
+
+    def __repr__(self):
+        return (f"CompiledController({self.code.law}, real={self.code.real}, "
+                f"Ts={self.code.Ts:g} s, {self.library.name})")
+
+    @property
+    def params(self):
+        """Current C parameters, ``{"Ts": ..., "<block>.<name>": ...}`` (values as stored)."""
+        return {key: _get(self._params, key) for key in self.code.params}
+
+    def set_params(self, values):
+        """Change C parameters.
+
+        Parameters
+        ----------
+        values : mapping
+            ``{"<block>.<name>": value}`` (or ``"Ts"``), in SI units.
+        """
+        _assign(self._params, values, self.code.params, "parameter")
+
+    @property
+    def state(self):
+        """Current state, ``{"<block>.<label>": ..., "P": ...}`` (and ``"d_hat"``)."""
+        keys = [*self.code.states, "P", *(["d_hat"] if "d_hat" in self.code.outputs else [])]
+        return {key: _get(self._state, key) for key in keys}
+
+    def set_state(self, values):
+        """Change the state.
+
+        Parameters
+        ----------
+        values : mapping
+            ``{"<block>.<label>": value, "P": value, ...}`` as in :attr:`state`.
+        """
+        _assign(self._state, values, self.state, "state")
+
+    def _inputs(self, x, v, x_ref, v_ref, a_ref):
+        for key, value in zip(_INPUTS, (x, v, x_ref, v_ref, a_ref), strict=True):
+            setattr(self._in, key, value)
+        return ctypes.byref(self._in)
+
+    def init(self, x, v, x_ref, v_ref, a_ref=0.0):
+        """Call ``<prefix>_init`` at the operating point given [m, m/s, m, m/s, m/s^2].
+
+        Parameters
+        ----------
+        x, v, x_ref, v_ref, a_ref : float
+            Measured contraction [m] and velocity [m/s], reference [m, m/s, m/s^2].
+        """
+        self._init(ctypes.byref(self._state), ctypes.byref(self._params),
+                   self._inputs(x, v, x_ref, v_ref, a_ref))
+
+    def reset(self):
+        """Call ``<prefix>_reset``: every state 0."""
+        self._reset(ctypes.byref(self._state))
+
+    def step(self, x, v, x_ref, v_ref, a_ref=0.0):
+        """Call ``<prefix>_step`` once.
+
+        Parameters
+        ----------
+        x, v, x_ref, v_ref, a_ref : float
+            Measured contraction [m] and velocity [m/s], reference [m, m/s, m/s^2].
+
+        Returns
+        -------
+        StepResult
+            ``(status, P, d_hat)``: the status code (see :data:`STATUS`), the
+            pressure [Pa] and the disturbance estimate [N] (None without an observer).
+        """
+        status = self._step(ctypes.byref(self._state), ctypes.byref(self._params),
+                            self._inputs(x, v, x_ref, v_ref, a_ref), ctypes.byref(self._out))
+        return StepResult(int(status), self._out.P,
+                          self._out.d_hat if "d_hat" in self.code.outputs else None)
+
+    def simulate_sampled(self, sys, T=10.0, *, Ts=0.01, sensor=None, x0=None, params=None,
+                         method="LSODA", rtol=1e-10, atol=1e-12):
+        """Run the loop with this compiled controller as its digital part (SIL).
+
+        Parameters
+        ----------
+        sys : control.InterconnectedSystem
+            The loop whose controller (and observer) the code was generated from.
+        T : float, default 10.0
+            End time [s].
+        Ts : float, default 0.01
+            Sample period [s]; must be the compiled one.
+        sensor : PositionSensor, optional
+            What the controller reads as ``x`` and ``v``.
+        x0 : array, optional
+            Initial state; default :func:`~pmctl.rest_state`.
+        params : mapping, optional
+            Overrides keyed like ``sys.params``; those of the controller and
+            observer reach the C parameters too.
+        method : str, default "LSODA"
+            ``solve_ivp`` method between samples.
+        rtol, atol : float, default 1e-10, 1e-12
+            Its tolerances.
+
+        Returns
+        -------
+        control.TimeResponseData
+            As :func:`pmctl.sampled.simulate_sampled`'s, with two more attributes:
+            ``controller_inputs`` (a structured array: ``time`` and what the C
+            step read, ``x, v, x_ref, v_ref, a_ref``) and ``controller_status``.
+        """
+        from .sil import simulate_sil  # noqa: PLC0415 - sil imports pmctl.sampled
+
+        return simulate_sil(self, sys, T, Ts=Ts, sensor=sensor, x0=x0, params=params,
+                            method=method, rtol=rtol, atol=atol)
+
+
+def _get(struct, key):
+    block, _, name = key.rpartition(".")
+    return float(getattr(getattr(struct, block) if block else struct, name))
+
+
+def _assign(struct, values, known, what):
+    unknown = [k for k in values if k not in known]
+    if unknown:
+        raise ValueError(f"unknown {what} {unknown[0]!r}; valid keys are {', '.join(known)}")
+    for key, value in values.items():
+        block, _, name = key.rpartition(".")
+        setattr(getattr(struct, block) if block else struct, name, float(value))

@@ -1,0 +1,390 @@
+"""C source of a controller, rendered from the parameters its Python blocks hold.
+
+The templates in ``templates/`` mirror the Python block functions expression by
+expression (same operation order), and :func:`generate_c` fills them with the
+names, units and values of the blocks' ``params``; no number is copied by hand.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import re
+import string
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..coefficients import COEFFICIENT_KEYS, COEFFICIENT_UNITS
+from ..model import pressure_for_net_force
+from ..simulate import _positive
+from .blocks import controller_parts
+
+__all__ = ["REALS", "GeneratedCode", "generate_c"]
+
+#: Arithmetic types the code can be generated in.
+REALS = ("double", "float")
+
+#: Folder of the C templates (installed with the package).
+TEMPLATES = Path(__file__).with_name("templates")
+
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto "
+    "if inline int long register restrict return short signed sizeof static struct switch "
+    "typedef union unsigned void volatile while".split())
+
+#: Meaning and unit of each state a generated controller keeps, by block law and label.
+_STATES = {
+    ("ndo", "z"): ("N", "observer state z (d_hat = z + c1 e + c2 (e' + e))"),
+    ("pid_controller", "i"): ("m s", "integral of the error x_ref - x"),
+    ("pid_controller", "f"): ("m", "filtered error x_ref - x"),
+}
+
+
+@dataclass(frozen=True)
+class GeneratedCode:
+    """The files :func:`generate_c` wrote and what they contain.
+
+    Attributes
+    ----------
+    directory : pathlib.Path
+        Folder of ``<prefix>.h``, ``<prefix>.c`` and ``<prefix>.json`` (this description).
+    prefix : str
+        Prefix of every C name.
+    real : {"double", "float"}
+        Arithmetic type.
+    law : {"pbc", "pbcndo", "pid"}
+        What the step computes.
+    blocks : tuple of str
+        Names of the Python blocks: the controller, then the observer if any.
+    params : dict
+        ``{"Ts": ..., "<block>.<name>": ...}``: every C parameter with the value
+        of ``<prefix>_default_params`` (as a Python float, before rounding to ``real``).
+    units, descriptions : dict
+        SI unit and meaning of every parameter and state, by the same keys.
+    states : tuple of str
+        The dynamic states, ``"<block>.<label>"`` (``"ndo.z"``; ``"pid.i"``, ...).
+    outputs : tuple of str
+        ``("P",)`` or ``("P", "d_hat")``.
+    options : dict
+        Build-time choices of each block (damping rule, ...), by block name.
+    """
+
+    directory: Path
+    prefix: str
+    real: str
+    law: str
+    blocks: tuple
+    params: dict
+    units: dict = field(repr=False)
+    descriptions: dict = field(repr=False)
+    states: tuple = ()
+    outputs: tuple = ("P",)
+    options: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def Ts(self) -> float:
+        """Sample period [s] the code was generated for."""
+        return self.params["Ts"]
+
+    @property
+    def header(self) -> Path:
+        """Path of ``<prefix>.h``."""
+        return self.directory / f"{self.prefix}.h"
+
+    @property
+    def source(self) -> Path:
+        """Path of ``<prefix>.c``."""
+        return self.directory / f"{self.prefix}.c"
+
+    @property
+    def manifest(self) -> Path:
+        """Path of ``<prefix>.json``, from which :meth:`load` reads this description."""
+        return self.directory / f"{self.prefix}.json"
+
+    def to_json(self) -> str:
+        """This description as JSON (what ``<prefix>.json`` holds)."""
+        fields = {k: getattr(self, k) for k in ("prefix", "real", "law", "blocks", "params",
+                                                "units", "descriptions", "states", "outputs",
+                                                "options")}
+        return json.dumps({"format": "pmctl.codegen", "version": 1, "pmctl": __version__,
+                           **fields}, indent=1)
+
+    @classmethod
+    def load(cls, directory, prefix=None) -> GeneratedCode:
+        """Read the description that :func:`generate_c` wrote into ``directory``.
+
+        Parameters
+        ----------
+        directory : str or path-like
+            The ``out_dir`` of :func:`generate_c`.
+        prefix : str, optional
+            Which controller, when the folder holds several.
+
+        Returns
+        -------
+        GeneratedCode
+            The description.
+        """
+        directory = Path(directory)
+        found = sorted(directory.glob("*.json")) if prefix is None else [
+            directory / f"{prefix}.json"]
+        found = [p for p in found if p.is_file() and _is_manifest(p)]
+        if len(found) != 1:
+            raise ValueError(f"{directory} must hold exactly one controller written by "
+                             f"generate_c{'' if prefix is None else f' with prefix {prefix!r}'}"
+                             f", found {len(found)}; pass prefix=")
+        doc = json.loads(found[0].read_text())
+        return cls(directory=directory, **{k: tuple(v) if isinstance(v, list) else v
+                                           for k, v in doc.items()
+                                           if k not in ("format", "version", "pmctl")})
+
+
+def _is_manifest(path):
+    try:
+        return json.loads(path.read_text()).get("format") == "pmctl.codegen"
+    except (ValueError, AttributeError):
+        return False
+
+
+def _template(name):
+    return string.Template((TEMPLATES / name).read_text())
+
+
+def _literal(value, real):
+    """A C literal of ``value`` in the arithmetic type (float: shortest float32 form + f)."""
+    return repr(float(value)) if real == "double" else f"{np.float32(value)}f"
+
+
+def _identifier(what, name):
+    if not _IDENTIFIER.match(name) or name in _C_KEYWORDS:
+        raise ValueError(f"{what} must be a C identifier (letters, digits, _; not a keyword), "
+                         f"got {name!r}")
+    return name
+
+
+def _describe(info, local):
+    if local in COEFFICIENT_KEYS:
+        return COEFFICIENT_UNITS[local], f"Table 1 coefficient {local}"
+    bound = info.bounds[local]
+    return bound.unit, bound.what
+
+
+def _member(prefix, name, unit, text, width):
+    return f"    {prefix}_real {name};{' ' * (width - len(name))} /* [{unit}] {text} */\n"
+
+
+def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="double",
+               out_dir, params=None):
+    r"""Write C99 code of a controller (and its observer) as :mod:`pmctl.sampled` runs them.
+
+    Parameters
+    ----------
+    controller : NonlinearIOSystem or InterconnectedSystem
+        A :func:`~pmctl.pbc_controller` or :func:`~pmctl.pid_controller`
+        block, or a loop (:func:`~pmctl.closed_loop`) from which its controller
+        and observer are taken.
+    observer : NonlinearIOSystem, optional
+        An :func:`~pmctl.ndo` block feeding ``d_hat`` to a PBC.
+    Ts : float
+        Sample period [s], > 0.
+    prefix : str, default "pmctl_ctrl"
+        Prefix of the file names and of every C name.
+    real : {"double", "float"}, default "double"
+        Arithmetic type; ``"float"`` uses float literals and functions throughout.
+    out_dir : str or path-like
+        Folder to write ``<prefix>.h``, ``<prefix>.c`` and ``<prefix>.json``
+        (created if missing).
+    params : mapping, optional
+        Overrides of the blocks' parameters, keyed ``"<block>.<name>"``.
+
+    Returns
+    -------
+    GeneratedCode
+        The files and what they hold; pass it to :func:`~pmctl.codegen.build`
+        or :func:`~pmctl.codegen.export_fmu`.
+
+    Raises
+    ------
+    ValueError
+        For a block this generator does not know, a parameter out of its
+        range, Ts <= 0, an unknown ``real`` or a prefix that is no C identifier.
+
+    Notes
+    -----
+    ``<prefix>_step`` does at a sample t_k what :func:`pmctl.sampled.simulate_sampled`
+    does with the Python blocks: the observer's estimate
+    :math:`\hat\omega_k = z_k + c_1 e_k + c_2 (\dot e_k + e_k)`, the law's pressure
+    :math:`P_k` (eq. 38, with the spring branch on which it lies, clipped to
+    [P_min, P_max]), then one forward-Euler step :math:`z_{k+1} = z_k + T_s
+    \dot z(z_k, P_k)` driven by the pressure applied (likewise the PID's
+    integrator and filter states). Where H1 = F1 - B1 v - K1 x <= 0 the Python
+    blocks raise ValueError; the C step returns ``<PREFIX>_H1_NOT_POSITIVE`` and
+    holds the last pressure.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pmctl import controller_blocks
+    >>> from pmctl.codegen import generate_c
+    >>> pbc, observer = controller_blocks("pbcndo", "C", M=3.0)
+    >>> code = generate_c(pbc, observer, Ts=0.01, out_dir=tempfile.mkdtemp())
+    >>> code.header.name, code.source.name, code.outputs
+    ('pmctl_ctrl.h', 'pmctl_ctrl.c', ('P', 'd_hat'))
+    >>> code.params["pbc.eta_gain"], code.params["ndo.c2"]
+    (50.0, 600.0)
+    """
+    if real not in REALS:
+        raise ValueError(f"real must be one of {', '.join(map(repr, REALS))}, got {real!r}")
+    _identifier("prefix", prefix)
+    Ts = _positive("sample period Ts", Ts, "s")
+    parts = controller_parts(controller, observer, params)
+    for part in parts:
+        _identifier("block name", part.name)
+    values = {"Ts": Ts}
+    units, descriptions = {"Ts": "s"}, {"Ts": "sample period"}
+    for part in parts:
+        for local, value in part.local.items():
+            key = f"{part.name}.{local}"
+            values[key] = value
+            units[key], descriptions[key] = _describe(part.info, local)
+    states = []
+    for part in parts:
+        for label in part.block.state_labels:
+            key = f"{part.name}.{label}"
+            states.append(key)
+            units[key], descriptions[key] = _STATES[(part.law, label)]
+    law = {"pbc_controller": "pbc", "pid_controller": "pid"}[parts[0].law]
+    law = "pbcndo" if len(parts) == 2 else law
+    code = GeneratedCode(
+        directory=Path(out_dir), prefix=prefix, real=real, law=law,
+        blocks=tuple(p.name for p in parts), params=values, units=units,
+        descriptions=descriptions, states=tuple(states),
+        outputs=("P", "d_hat") if law == "pbcndo" else ("P",),
+        options={p.name: dict(p.info.options) for p in parts})
+    header, source = _render(code, parts)
+    code.directory.mkdir(parents=True, exist_ok=True)
+    code.header.write_text(header)
+    code.source.write_text(source)
+    code.manifest.write_text(code.to_json() + "\n")
+    return code
+
+
+def _literals(real):
+    lit = {name: _literal(v, real) for name, v in (("zero", 0.0), ("half", 0.5), ("one", 1.0))}
+    return {**lit, "tanh": "tanh" if real == "double" else "tanhf",
+            "huge": "HUGE_VAL" if real == "double" else "HUGE_VALF"}
+
+
+def _weight(part, lit, real):
+    """The damping blend w of pmctl.model.damping_coefficients for the block's rule."""
+    signature = inspect.signature(pressure_for_net_force).parameters
+    rule = part.info.options.get("damping", signature["rule"].default)
+    if rule == "velocity":
+        # the PID's feedforward calls the model with its default blend velocity
+        scale = ("p->v_blend" if "v_blend" in part.local
+                 else _literal(signature["v_blend"].default, real))
+        return rule, f"{lit['half']} * ({lit['one']} + {lit['tanh']}(v / {scale}))", ""
+    weight = lit["one"] if rule == "inflation" else lit["zero"]
+    return rule, weight, "    (void)v;\n"
+
+
+def _render(code, parts):
+    p, real = code.prefix, code.real
+    lit = _literals(real)
+    common = {"prefix": p, "PREFIX": p.upper(), **lit}
+    functions = []
+    for part in parts:
+        local = {**common, "block": part.name, "fn": f"{p}_{part.name}",
+                 "ptype": f"{p}_{part.name}_params", "stype": f"{p}_{part.name}_state"}
+        needs_model = part.law != "pid_controller" or part.info.options["feedforward"]
+        if needs_model:
+            rule, weight, prelude = _weight(part, lit, real)
+            functions.append(_template("model_spring.c").substitute(
+                local, rule=rule, weight=weight, unused=prelude))
+            functions.append(_template("model_force.c" if part.law == "ndo"
+                                       else "model_pressure.c").substitute(local))
+        if part.law == "pid_controller":
+            filtered = part.info.options["derivative"] == "filtered"
+            feedforward = (_template("pid_feedforward.txt").substitute(local)
+                           if part.info.options["feedforward"] else "")
+            rate = "(*eps - s->f) / p->tau_d" if filtered else "in->v_ref - in->v"
+            functions.append(_template("pid.c").substitute(local, rate=rate,
+                                                           feedforward=feedforward))
+        else:
+            functions.append(_template("pbc.c" if part.law == "pbc_controller"
+                                       else "ndo.c").substitute(local))
+    ctrl = parts[0].name
+    obs = parts[1].name if len(parts) == 2 else ""
+    filtered = code.law == "pid" and parts[0].info.options["derivative"] == "filtered"
+    api = {**common, "ctrl": ctrl, "obs": obs, "ctrl_fn": f"{p}_{ctrl}",
+           "obs_fn": f"{p}_{obs}", "ctrl_ptype": f"{p}_{ctrl}_params",
+           "obs_ptype": f"{p}_{obs}_params",
+           "init_indent": " " * len(f"void {p}_init("),
+           "step_indent": " " * len(f"int {p}_step("),
+           "init_filter": (f"    state->{ctrl}.f = start->x_ref - start->x;\n"
+                           if filtered else ""),
+           "reset_filter": f"    state->{ctrl}.f = {lit['zero']};\n" if filtered else "",
+           "step_filter": (f"    state->{ctrl}.f = state->{ctrl}.f + params->Ts * rate;\n"
+                           if filtered else "")}
+    defaults = "".join(f"    params->{key} = {_literal(value, real)};\n"
+                       for key, value in code.params.items())
+    text = {**api, **_documentation(code, parts), "version": __version__,
+            "blocks": ", ".join(f'"{n}"' for n in code.blocks), "Ts": f"{code.Ts:g}",
+            "real": real, "guard": f"{p.upper()}_H"}
+    header = _template("controller.h").substitute(text)
+    source = _template("controller.c").substitute(
+        text, functions="".join(functions), defaults=defaults,
+        api=_template(f"api_{code.law}.c").substitute(api))
+    return header, source
+
+
+def _documentation(code, parts):
+    p = code.prefix
+    structs, members = [], []
+    for part in parts:
+        keys = [k for k in code.params if k.startswith(f"{part.name}.")]
+        width = max(len(k.partition(".")[2]) for k in keys)
+        rows = "".join(_member(p, k.partition(".")[2], code.units[k], code.descriptions[k],
+                               width) for k in keys)
+        options = ", ".join(f"{k} {v!r}" for k, v in part.info.options.items() if k != "law")
+        structs.append(f'/* Parameters of block "{part.name}" (pmctl {part.law}'
+                       f'{", " + options if options else ""}). */\n'
+                       f"typedef struct {{\n{rows}}} {p}_{part.name}_params;\n\n")
+        members.append(f"    {p}_{part.name}_params {part.name};\n")
+    state_members = []
+    for part in parts:
+        keys = [k for k in code.states if k.startswith(f"{part.name}.")]
+        if keys:
+            rows = "".join(_member(p, k.partition(".")[2], code.units[k], code.descriptions[k],
+                                   1) for k in keys)
+            structs.append(f'/* States of block "{part.name}". */\n'
+                           f"typedef struct {{\n{rows}}} {p}_{part.name}_state;\n\n")
+            state_members.append(f"    {p}_{part.name}_state {part.name};\n")
+    state_members.append(_member(p, "P", "Pa", "pressure commanded last (held when the "
+                                 "law fails)", 1))
+    outputs = [_member(p, "P", "Pa", "muscle pressure to apply until the next sample", 5)]
+    if code.law == "pbcndo":
+        state_members.append(_member(p, "d_hat", "N", "last disturbance estimate", 1))
+        outputs.append(_member(p, "d_hat", "N", "disturbance estimate of the observer", 5))
+    titles = {"pbc": "passivity-based controller (eq. 38), sampled",
+              "pbcndo": "passivity-based controller (eq. 38) with its disturbance observer "
+                        "(eq. 45-50)",
+              "pid": "PID controller with pressure limits, sampled"}
+    init_doc = {"pbc": "the PBC has no dynamic state",
+                "pbcndo": "z with d_hat = 0 there",
+                "pid": "integrator at 0" + (", filter at x_ref - x"
+                                            if len(code.states) == 2 else "")}
+    step_doc = {"pbc": "the law's pressure from in.",
+                "pbcndo": "the observer's estimate, the law's pressure, then the\n * observer's "
+                          "forward-Euler step driven by the pressure applied (the held one\n * "
+                          "when the law cannot be applied).",
+                "pid": "the PID pressure, then the forward-Euler step of its states\n * (kept "
+                       "when the law cannot be applied)."}
+    return {"param_structs": "".join(structs), "param_members": "".join(members),
+            "state_members": "".join(state_members), "output_members": "".join(outputs),
+            "title": titles[code.law], "init_doc": init_doc[code.law],
+            "step_doc": step_doc[code.law]}
