@@ -9,15 +9,17 @@ controller in place of the Python blocks (software in the loop, SIL).
 :func:`export_fmu` wraps the same C as an FMI 2.0 Co-Simulation FMU.
 """
 
-from .build import CompiledController, CompilerError, build, find_compiler
+from .compiler import STATUS, CompiledController, CompilerError, StepResult, build, find_compiler
 from .fmu import export_fmu
 from .generate import REALS, GeneratedCode, generate_c
 
 __all__ = [
     "REALS",
+    "STATUS",
     "CompiledController",
     "CompilerError",
     "GeneratedCode",
+    "StepResult",
     "build",
     "export_fmu",
     "find_compiler",

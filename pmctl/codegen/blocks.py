@@ -112,8 +112,8 @@ def _sources(loop, block, signal):
     row = loop.connect_map[loop.input_offset[k] + block.input_labels.index(signal)]
     found = []
     for j in np.flatnonzero(row):
-        owner = max(i for i, off in enumerate(loop.output_offset) if off <= j
-                    and j < off + loop.syslist[i].noutputs)
+        owner = max(i for i, off in enumerate(loop.output_offset)
+                    if off <= j < off + loop.syslist[i].noutputs)
         source = loop.syslist[owner]
         found.append((source.name, source.output_labels[j - loop.output_offset[owner]],
                       float(row[j])))

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from .build import compile_c
+from .compiler import compile_c
 from .generate import GeneratedCode, _template
 
 __all__ = ["export_fmu", "fmi2_headers", "si_exponents"]
@@ -247,8 +247,8 @@ def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None):
         init_outputs="    inst->outputs.d_hat = inst->state.d_hat;\n"
         if "d_hat" in code.outputs else "")
     path = Path(path)
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory() as folder:
+        tmp = Path(folder)
         (tmp / wrapper_name).write_text(wrapper)
         binary = compile_c([code.source, tmp / wrapper_name], tmp / f"{code.prefix}{suffix}",
                            cc=cc, opt=opt, include=[code.directory, headers])

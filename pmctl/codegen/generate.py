@@ -31,10 +31,11 @@ REALS = ("double", "float")
 TEMPLATES = Path(__file__).with_name("templates")
 
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
-_C_KEYWORDS = frozenset(
-    "auto break case char const continue default do double else enum extern float for goto "
-    "if inline int long register restrict return short signed sizeof static struct switch "
-    "typedef union unsigned void volatile while".split())
+_C_KEYWORDS = frozenset((
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
+    "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
+    "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef",
+    "union", "unsigned", "void", "volatile", "while"))
 
 #: Meaning and unit of each state a generated controller keeps, by block law and label.
 _STATES = {
@@ -106,7 +107,7 @@ class GeneratedCode:
         return self.directory / f"{self.prefix}.json"
 
     def to_json(self) -> str:
-        """This description as JSON (what ``<prefix>.json`` holds)."""
+        """The description as JSON (what ``<prefix>.json`` holds)."""
         fields = {k: getattr(self, k) for k in ("prefix", "real", "law", "blocks", "params",
                                                 "units", "descriptions", "states", "outputs",
                                                 "options")}
@@ -204,7 +205,7 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
     Returns
     -------
     GeneratedCode
-        The files and what they hold; pass it to :func:`~pmctl.codegen.build`
+        The files and what they hold; pass it to :func:`~pmctl.codegen.compiler`
         or :func:`~pmctl.codegen.export_fmu`.
 
     Raises

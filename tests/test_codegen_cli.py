@@ -1,0 +1,61 @@
+"""``pmctl codegen``: files written, one-line errors with exit code 2."""
+
+import json
+
+import pytest
+from codegen_support import compiler, fmpy  # noqa: F401 - fixtures
+
+from pmctl import save_coefficients
+from pmctl.cli import main
+
+
+def test_writes_the_code_with_the_options_given(tmp_path, capsys):
+    out = tmp_path / "ctrl"
+    assert main(["codegen", "--controller", "pbcndo", "--coeffs", "C1", "--mass", "4",
+                 "--eta-gain", "80", "--c2", "300", "--Ts", "0.005", "--float",
+                 "--out", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    manifest = json.loads((out / "pmctl_ctrl.json").read_text())
+    assert manifest["real"] == "float"
+    assert manifest["params"]["Ts"] == 0.005
+    assert manifest["params"]["pbc.eta_gain"] == 80.0
+    assert manifest["params"]["ndo.c2"] == 300.0
+    assert manifest["params"]["pbc.M"] == manifest["params"]["ndo.M"] == 4.0
+    assert manifest["params"]["pbc.F0"] == pytest.approx(0.9 * -103.36, rel=1e-15)
+    assert "tanhf(" in (out / "pmctl_ctrl.c").read_text()
+
+
+def test_a_coefficient_file_and_an_fmu(tmp_path, capsys, fmpy):  # noqa: F811
+    path = save_coefficients("C2", tmp_path / "muscle.json")
+    assert main(["codegen", "--controller", "pid", "--coeffs", str(path), "--fmu",
+                 "--prefix", "rig", "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "rig.fmu").is_file()
+    assert "rig.fmu" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--controller", "pid", "--eta-gain", "50"], "--eta-gain is the PBC's gain"),
+    (["--controller", "pbc", "--c2", "600"], "--c2 is the observer's gain"),
+    (["--Ts", "0"], "sample period Ts must be"),
+    (["--mass", "-1"], "pbc.M (mass M) must be > 0 kg"),
+    (["--coeffs", "C3"], "--coeffs must be one of C, C1, C2"),
+    (["--prefix", "my ctrl"], "prefix must be a C identifier"),
+    (["--controller", "lqr"], "invalid choice: 'lqr'"),
+    (["--Ts", "fast"], "invalid float value: 'fast'"),
+])
+def test_bad_options_are_one_line_and_exit_2(argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) if "invalid" in message else _none() as caught:
+        code = main(["codegen", *argv, "--out", str(tmp_path)])
+    code = caught.value.code if caught else code
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert err.count("\n") == 1
+
+
+class _none:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
