@@ -9,8 +9,8 @@ import shlex
 import shutil
 import subprocess
 import sys
-from collections import namedtuple
 from pathlib import Path
+from typing import NamedTuple
 
 from .generate import GeneratedCode
 
@@ -29,9 +29,22 @@ STATUS = {
     3: "spring lines parallel but distinct (Km1 = Kn1, Km0 != Kn0): last pressure held",
 }
 
-#: What :meth:`CompiledController.step` returns: the status code, P [Pa] and d_hat [N]
-#: (None without an observer).
-StepResult = namedtuple("StepResult", ["status", "P", "d_hat"])
+class StepResult(NamedTuple):
+    """What :meth:`CompiledController.step` returns.
+
+    Parameters
+    ----------
+    status : int
+        Status code of the step (see :data:`STATUS`), 0 when the law was applied.
+    P : float
+        Pressure to apply until the next sample [Pa].
+    d_hat : float or None
+        Disturbance estimate [N]; None without an observer.
+    """
+
+    status: int
+    P: float
+    d_hat: float | None
 
 _INPUTS = ("x", "v", "x_ref", "v_ref", "a_ref")
 

@@ -49,7 +49,7 @@ _STATES = {
 class GeneratedCode:
     """The files :func:`generate_c` wrote and what they contain.
 
-    Attributes
+    Parameters
     ----------
     directory : pathlib.Path
         Folder of ``<prefix>.h``, ``<prefix>.c`` and ``<prefix>.json`` (this description).
