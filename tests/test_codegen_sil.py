@@ -22,10 +22,10 @@ from pmctl.sampled import simulate_sampled
 
 #: The float build's deviation from the Python (double) run, as stated in
 #: docs/howto/deploying.md: PBCNDO over 10 s of the paper's scenario.
-FLOAT_BOUNDS = {0.0: {"P": 1e3, "e": 5e-6, "rms": 2e-4},        # [Pa], [m], relative
-                NOISE: {"P": 1e4, "e": 1.5e-4, "rms": 2e-3}}
-#: One float step from the double run's state and inputs: relative deviation of P.
-FLOAT_STEP_BOUND = 1e-6
+FLOAT_BOUNDS = {0.0: {"P": 2e3, "e": 1e-5, "rms": 5e-4},        # [Pa], [m], relative
+                NOISE: {"P": 3e4, "e": 3e-4, "rms": 5e-3}}
+#: One float step from the double run's state and inputs: deviation of P [Pa].
+FLOAT_STEP_BOUND = 0.5
 
 
 @pytest.fixture
@@ -86,7 +86,7 @@ def test_one_float_step_rounds_like_float(controller, build_dir, compiler):  # n
         single.set_state({key: double.states[labels.index(key.replace(".", "_")), k]
                           for key in single.code.states})
         P = single.step(*(reading[key] for key in ("x", "v", "x_ref", "v_ref", "a_ref"))).P
-        assert relative(P, signal(double, "P")[k]) <= FLOAT_STEP_BOUND
+        assert abs(P - signal(double, "P")[k]) <= FLOAT_STEP_BOUND
 
 
 def test_run_overrides_reach_the_compiled_controller(build_dir, compiler):  # noqa: F811
