@@ -13,7 +13,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from codegen_support import compiler  # noqa: F401 - fixture
+from codegen_support import compiler, require  # noqa: F401 - fixture
 
 from pmctl import (
     TABLE1,
@@ -79,8 +79,7 @@ def test_code_uses_only_math_h_no_globals_no_heap(real, tmp_path, compiler):  # 
     for path in (code.header, code.source):
         includes = re.findall(r"#include\s+(\S+)", path.read_text())
         assert set(includes) <= {"<math.h>", f'"{code.prefix}.h"'}
-    if shutil.which("nm") is None:
-        pytest.skip("nm (binutils) not found to list the object's symbols")
+    require(shutil.which("nm") is not None, "nm (binutils) was not found")
     obj = compile_c([code.source], tmp_path / "ctrl.o", cc=compiler, shared=False,
                     include=[code.directory])
     symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True,
