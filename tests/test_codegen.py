@@ -102,6 +102,7 @@ def test_float_code_has_float_literals_and_functions_only(tmp_path):
         assert "tanh(" not in code_only
         assert "HUGE_VAL;" not in code_only
         assert "typedef float" in _generate(name, tmp_path, "float").header.read_text()
+        assert "params->Ts = 0.01f;" in text      # the shortest literal of the float value
 
 
 @pytest.mark.parametrize("real", ["double", "float"])

@@ -157,7 +157,7 @@ def _template(name):
 
 def _literal(value, real):
     """A C literal of ``value`` in the arithmetic type (float: shortest float32 form + f)."""
-    return repr(float(value)) if real == "double" else f"{np.float32(value)}f"
+    return repr(float(value)) if real == "double" else str(np.float32(value)) + "f"
 
 
 def _identifier(what, name):
