@@ -152,7 +152,7 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
     digital : list of str or pmctl.codegen.CompiledController, optional
         Names of the blocks run at the samples; default the blocks with the
         role controller or observer. A compiled controller
-        (:func:`pmctl.codegen.compiler`) runs in place of the loop's controller
+        (:func:`pmctl.codegen.build`) runs in place of the loop's controller
         and observer blocks (software in the loop).
     sensor : PositionSensor, optional
         What the digital blocks read as ``x`` and ``v``; default the true

@@ -30,7 +30,7 @@ STATUS = {
 }
 
 class StepResult(NamedTuple):
-    """What :meth:`CompiledController.step` returns.
+    """What ``CompiledController.step`` returns.
 
     Parameters
     ----------
@@ -185,9 +185,9 @@ class CompiledController:
     Notes
     -----
     It holds one parameter struct (``<prefix>_default_params`` at load) and one
-    state; :meth:`step` calls ``<prefix>_step`` on them. Passed as
+    state; its method ``step`` calls ``<prefix>_step`` on them. Passed as
     ``digital=`` to :func:`pmctl.sampled.simulate_sampled` it replaces the
-    Python controller and observer of the loop (:meth:`simulate_sampled`).
+    Python controller and observer of the loop (its method ``simulate_sampled``).
     """
 
     def __init__(self, code, library):

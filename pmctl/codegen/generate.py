@@ -103,7 +103,7 @@ class GeneratedCode:
 
     @property
     def manifest(self) -> Path:
-        """Path of ``<prefix>.json``, from which :meth:`load` reads this description."""
+        """Path of ``<prefix>.json``, from which ``GeneratedCode.load`` reads this description."""
         return self.directory / f"{self.prefix}.json"
 
     def to_json(self) -> str:
@@ -205,7 +205,7 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
     Returns
     -------
     GeneratedCode
-        The files and what they hold; pass it to :func:`~pmctl.codegen.compiler`
+        The files and what they hold; pass it to :func:`~pmctl.codegen.build`
         or :func:`~pmctl.codegen.export_fmu`.
 
     Raises

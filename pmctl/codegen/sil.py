@@ -68,7 +68,7 @@ def simulate_sil(compiled, sys, T=10.0, *, Ts=0.01, sensor=None, x0=None, params
     Parameters
     ----------
     compiled : CompiledController
-        From :func:`~pmctl.codegen.compiler`.
+        From :func:`~pmctl.codegen.build`.
     sys : control.InterconnectedSystem
         The loop whose controller (and observer) the code was generated from.
     T : float, default 10.0
