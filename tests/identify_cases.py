@@ -26,12 +26,17 @@ def inside(fit, truth, keys):
 
 
 @functools.cache
-def records(index, dt=2e-3, T=10.0):
-    """Noise-free chirp and triangle records of muscle ``index`` (-1: Table 1 C, 3 kg)."""
+def records(index, dt=2e-3, T=10.0, bandwidth=0.4):
+    """Noise-free chirp and triangle records of muscle ``index`` (-1: Table 1 C, 3 kg).
+
+    The second record carries twice the mass. For a fit that filters the pressure, the
+    bandwidth must stay under a twelfth of the loaded muscle's natural frequency (0.2 Hz
+    for these muscles with twice their mass).
+    """
     coeffs, mass = (TABLE1["C"], 3.0) if index < 0 else (MUSCLES[index][1], MUSCLES[index][3])
     low = 150e3 if index < 0 else 100e3
     high = 420e3 if index < 0 else 600e3
-    kw = {"T": T, "dt": dt, "bandwidth": 0.4}
+    kw = {"T": T, "dt": dt, "bandwidth": bandwidth, "settle": 0.5}
     return (synthetic_record(coeffs, excitation_profile("chirp", (low, high), **kw), M=mass),
             synthetic_record(coeffs, excitation_profile("triangle", (low, high), **kw),
                              M=2 * mass))

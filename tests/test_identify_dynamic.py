@@ -7,7 +7,17 @@ import pytest
 from identify_cases import MUSCLES, STATIC_PRESSURES, inside, records
 from matplotlib.figure import Figure
 
-from pmctl import COEFFICIENT_KEYS, TABLE1
+from pmctl import (
+    COEFFICIENT_KEYS,
+    TABLE1,
+    closed_loop,
+    friction,
+    metrics,
+    muscle_plant,
+    ndo,
+    pbc_controller,
+    simulate,
+)
 from pmctl.identify import (
     RIG_NOISE,
     IdentifiabilityWarning,
@@ -50,10 +60,10 @@ def noisy_fit():
     _name, coeffs, spring, mass = MUSCLES[0]
     static = fit_static(measurement_noise(synthetic_static(coeffs, STATIC_PRESSURES), RIG_NOISE,
                                           seed=11), spring=spring)
-    truth = records(0, dt=1e-3)
+    truth = records(0, dt=1e-3, T=20.0, bandwidth=0.2)
     noisy = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(truth)]
     with warnings.catch_warnings():
-        warnings.simplefilter("error", IdentifiabilityWarning)
+        warnings.simplefilter("error")
         fit = fit_dynamic(noisy, M=[mass, 2 * mass], static=static, free=COEFFICIENT_KEYS)
     return coeffs, mass, static, fit
 
@@ -65,7 +75,8 @@ def test_noisy_fit_is_honest_and_predicts_a_held_out_record(noisy_fit):
     # the pressure noise is accounted for: the residual is the position noise and what
     # 1 kPa of pressure noise moves the model by, not model error
     assert fit.pressure_noise == pytest.approx((1e3, 1e3), rel=0.05)
-    profile = excitation_profile("steps", (100e3, 600e3), T=10.0, dt=1e-3, seed=5)
+    profile = excitation_profile("steps", (100e3, 600e3), T=20.0, dt=1e-3, seed=5,
+                                 bandwidth=0.2, settle=0.5)
     held = synthetic_record(coeffs, profile, M=mass, noise=RIG_NOISE, seed=99)
     check = fit.validate(held, M=mass)
     assert check.rms_error < 3 * RIG_NOISE["x"]
@@ -75,7 +86,7 @@ def test_noisy_fit_is_honest_and_predicts_a_held_out_record(noisy_fit):
 @pytest.mark.slow
 def test_damping_only_fit_carries_the_static_uncertainty(noisy_fit):
     coeffs, mass, static, joint = noisy_fit
-    truth = records(0, dt=1e-3)
+    truth = records(0, dt=1e-3, T=20.0, bandwidth=0.2)
     noisy = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(truth)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
@@ -111,3 +122,16 @@ def test_plot_and_bad_arguments():
         fit_dynamic(uneven, M=3.0, static="C", free=("B0i",))
     with pytest.raises(ValueError, match="the spring law is one line"):
         fit_dynamic(record, M=3.0, static=MUSCLES[1][1], free=("Kn0",))
+
+
+@pytest.mark.slow
+def test_pbcndo_designed_on_fitted_coefficients_tracks_like_one_designed_on_the_truth(noisy_fit):
+    coeffs, mass, _, fit = noisy_fit
+
+    def rms(design):
+        loop = closed_loop(pbc_controller(design, M=mass, eta_gain=50.0),
+                           observer=ndo(design, M=mass, c2=200.0 * mass),
+                           plant=muscle_plant(coeffs, M=mass), disturbance=friction(10.0))
+        return metrics(simulate(loop, T=10.0))["rms_error"]
+
+    assert rms(fit.coeffs) == pytest.approx(rms(coeffs), rel=0.10)
