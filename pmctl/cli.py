@@ -23,7 +23,7 @@ __all__ = ["COMMAND_MODULES", "main"]
 #: Modules that add a command: each has ``register(commands)``, which adds its parser to
 #: the ``commands`` sub-parsers with ``set_defaults(run=function)``; ``function(args)``
 #: returns the exit code. They import their heavy dependencies only when run.
-COMMAND_MODULES: tuple = ()
+COMMAND_MODULES: tuple = ("pmctl.app.cli",)
 
 
 def _plot(resp, path, title):

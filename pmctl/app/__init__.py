@@ -1,0 +1,78 @@
+"""Tune by looking: an interactive tuner for pmctl's loops, in the browser or a notebook.
+
+``pmctl app`` serves it (``pip install "pmctl[app]"`` for Panel);
+:func:`tuner` shows the same page inline in a notebook. Pick a controller (any of
+:data:`pmctl.CONTROLLERS`), the muscle's and the controller's coefficient sets, the
+mass, the friction model and level, the reference and the rig (valve lag, sample
+period, position sensor); move the sliders of the controller's design gains and watch
+x against x_ref, the error, the pressure and the disturbance estimate follow, with the
+metrics of :func:`pmctl.metrics`. Pin a run as a baseline to compare against; export the
+settings as a Python script that rebuilds the loop, or as JSON.
+
+The page's logic is plain Python, usable and tested without a browser:
+:class:`TunerSettings` (every choice), :func:`gain_sliders` (a controller's gains with
+their units, ranges and scales), :func:`build_loop` and :func:`run_settings` (the
+loop and one run of it), :class:`Runner` (debounced background runs) and
+:func:`python_snippet` (the export). Only :func:`tuner` and ``pmctl app`` need Panel.
+"""
+
+from __future__ import annotations
+
+from ..coefficients import TABLE1
+from .export import python_snippet
+from .runs import Runner, TunerRun, build_loop, run_settings
+from .settings import FRICTION_MODELS, GainSlider, TunerSettings, gain_sliders, slider_range
+
+__all__ = ["FRICTION_MODELS", "GainSlider", "Runner", "TunerRun", "TunerSettings",
+           "build_loop", "gain_sliders", "python_snippet", "run_settings", "slider_range",
+           "tuner"]
+
+
+def tuner(settings=None, *, coeffs=None):
+    """The tuner's page as a Panel layout, to display inline in a notebook.
+
+    Parameters
+    ----------
+    settings : TunerSettings, optional
+        Initial settings; default :class:`TunerSettings`'s (PBCNDO on plant C2,
+        10 N Coulomb friction, M = 3 kg).
+    coeffs : str, optional
+        A coefficient file (or a preset name) used for both the muscle and the
+        controller's model, as ``pmctl app --coeffs``.
+
+    Returns
+    -------
+    object
+        A ``panel.Row``: the last expression of a cell displays it; ``.servable()``
+        or ``panel.serve`` serve it.
+
+    Raises
+    ------
+    ImportError
+        Without Panel (``pip install "pmctl[app]"``).
+
+    Notes
+    -----
+    The first run starts when the page is displayed; each change of a control
+    starts a new one in a background thread, so the notebook stays usable.
+    """
+    try:
+        import panel as pn  # noqa: PLC0415 - the 'app' extra
+    except ImportError as exc:
+        raise ImportError('the tuner needs Panel: pip install "pmctl[app]"') from exc
+    if pn.state.curdoc is None:     # a notebook: load Panel's JavaScript once
+        pn.extension()
+    return make_page(settings, coeffs=coeffs).layout
+
+
+def make_page(settings=None, *, coeffs=None):
+    """A new :class:`~pmctl.app.page.TunerPage` (one per browser session)."""
+    from .page import TunerPage  # noqa: PLC0415 - needs Panel
+
+    settings = TunerSettings() if settings is None else settings
+    files = []
+    if coeffs is not None:
+        settings.plant = settings.model = str(coeffs)
+        if coeffs not in TABLE1:
+            files.append(str(coeffs))
+    return TunerPage(settings, coefficient_files=files)

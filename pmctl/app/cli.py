@@ -1,0 +1,77 @@
+"""``pmctl app``: serve the tuner on a local port and print its address."""
+
+from __future__ import annotations
+
+from .._cli import fail
+from ..coefficient_files import coefficients_argument
+
+__all__ = ["register", "serve"]
+
+
+def register(commands):
+    """Add the ``app`` command to the ``pmctl`` sub-parsers ``commands``.
+
+    Parameters
+    ----------
+    commands : argparse._SubParsersAction
+        What ``ArgumentParser.add_subparsers`` returned.
+    """
+    app = commands.add_parser("app", help="serve the interactive tuner (needs pmctl[app])",
+                              description="Serve the tuner on a local port and print its "
+                              "address; open that address in a browser. Ctrl+C stops it.")
+    app.add_argument("--port", type=int, default=5006, help="port to listen on (default 5006)")
+    app.add_argument("--address", default="localhost",
+                     help="address to listen on (default localhost: this machine only)")
+    app.add_argument("--coeffs", default=None, metavar="C|C1|C2|FILE",
+                     help="coefficient set of the muscle and the controller's model: a "
+                     "Table 1 preset or a JSON file from 'pmctl identify' (default: "
+                     "controller on C, muscle C2)")
+    app.set_defaults(run=_run)
+
+
+def serve(port=5006, *, address="localhost", coeffs=None):
+    """Create the tuner's server (not yet running); one page per browser session.
+
+    Parameters
+    ----------
+    port : int, default 5006
+        Port to listen on, 1-65535.
+    address : str, default "localhost"
+        Address to listen on.
+    coeffs : str, optional
+        A coefficient file (or preset name) for the muscle and the controller's
+        model, as :func:`pmctl.app.tuner` takes it.
+
+    Returns
+    -------
+    bokeh.server.server.Server
+        Listening already; ``server.start()`` and ``server.io_loop.start()`` run it.
+    """
+    import panel as pn  # noqa: PLC0415 - the 'app' extra
+
+    from . import make_page  # noqa: PLC0415
+
+    if not (isinstance(port, int) and 1 <= port <= 65535):
+        raise ValueError(f"port must be an integer from 1 to 65535, got {port!r}")
+    origins = sorted({f"{host}:{port}" for host in ("localhost", "127.0.0.1", address)})
+    return pn.serve({"/": lambda: make_page(coeffs=coeffs).layout}, port=port,
+                    address=address, websocket_origin=origins, show=False, start=False,
+                    title="pmctl tuner", threaded=False, verbose=False)
+
+
+def _run(args):
+    try:
+        coeffs = None if args.coeffs is None else args.coeffs
+        if coeffs is not None:
+            coefficients_argument(coeffs)        # a bad file fails here, in one line
+        server = serve(args.port, address=args.address, coeffs=coeffs)
+    except (ValueError, OSError, ImportError) as exc:
+        return fail(exc)
+    print(f"pmctl app: the tuner is at http://{args.address}:{args.port}/ "
+          "(Ctrl+C stops it)", flush=True)
+    server.start()
+    try:
+        server.io_loop.start()
+    except KeyboardInterrupt:
+        print("pmctl app: stopped", flush=True)
+    return 0

@@ -1,0 +1,87 @@
+"""The tuner's settings as a Python script that rebuilds and simulates the same loop.
+
+The script calls the public functions that :func:`~pmctl.app.runs.build_loop` and
+:func:`~pmctl.app.runs.run_settings` call, with the settings' values written out
+exactly (``repr`` of each float), so that running it prints the RMS error the page
+shows. The tests execute it and compare.
+"""
+
+from __future__ import annotations
+
+from ..coefficients import TABLE1
+from .runs import SAMPLED_TOLERANCES
+from .settings import STATIC_RATIO
+
+__all__ = ["python_snippet"]
+
+_FRICTION_CALLS = {"coulomb": "friction", "stribeck": "stribeck_friction",
+                   "lugre": "lugre_friction"}
+
+
+def _coeffs(text):
+    return repr(text) if text in TABLE1 else f"pmctl.load_coefficients({text!r})"
+
+
+def python_snippet(settings):
+    """A self-contained Python script that rebuilds and simulates the loop of ``settings``.
+
+    Parameters
+    ----------
+    settings : TunerSettings
+        The page's settings.
+
+    Returns
+    -------
+    str
+        Python source: imports, the loop built with :func:`pmctl.controller_blocks`
+        and :func:`pmctl.closed_loop`, the gains as ``params``, the run and a line
+        printing ``metrics(resp)["rms_error"]``; it defines ``loop``, ``params``
+        and ``resp``.
+
+    Examples
+    --------
+    >>> from pmctl.app import TunerSettings, python_snippet
+    >>> code = python_snippet(TunerSettings(T=0.5, gains={"pbc.eta_gain": 500.0}))
+    >>> namespace = {}
+    >>> exec(code, namespace)                                  # doctest: +ELLIPSIS
+    RMS error ... m
+    >>> namespace["params"]
+    {'pbc.eta_gain': 500.0}
+    """
+    s = settings.check()
+    lines = ['"""Rebuild and simulate the loop set up in the pmctl tuner."""', "",
+             "import pmctl"]
+    if s.sampled:
+        lines.append("from pmctl.sampled import position_sensor, simulate_sampled")
+    lines += ["", f"model = {_coeffs(s.model)}          # the controller's coefficient set",
+              f"plant = {_coeffs(s.plant)}          # the simulated muscle's",
+              f"controller, observer = pmctl.controller_blocks({s.controller!r}, model, "
+              f"M={s.mass!r})"]
+    call = _FRICTION_CALLS[s.friction]
+    if s.friction == "coulomb":
+        friction = f"pmctl.{call}({s.coulomb!r}, {s.viscous!r})"
+    else:
+        friction = (f"pmctl.{call}({s.coulomb!r}, {STATIC_RATIO * s.coulomb!r}, "
+                    f"{s.viscous!r})")
+    lines += [
+        "loop = pmctl.closed_loop(",
+        "    controller,",
+        "    observer=observer,",
+        f"    plant=pmctl.muscle_plant(plant, M={s.mass!r}),",
+        f"    disturbance={friction},",
+        f"    reference=pmctl.reference(amplitude={s.amplitude!r}, offset={s.offset!r}),",
+    ]
+    if s.valve_tau > 0:
+        lines.append(f"    valve=pmctl.pressure_valve({s.valve_tau!r}),")
+    lines += [")", "params = {" + ", ".join(f"{k!r}: {float(v)!r}" for k, v in
+                                            s.gains.items()) + "}"]
+    if s.sampled:
+        sensor = (f"position_sensor({s.sensor_resolution!r}, {s.sensor_noise!r})"
+                  if s.has_sensor else "None")
+        tolerances = ", ".join(f"{k}={v!r}" for k, v in SAMPLED_TOLERANCES.items())
+        lines += [f"resp = simulate_sampled(loop, T={s.T!r}, Ts={s.Ts!r}, sensor={sensor}, "
+                  "params=params,", f"                        {tolerances})"]
+    else:
+        lines.append(f"resp = pmctl.simulate(loop, T={s.T!r}, params=params)")
+    lines.append('print(f"RMS error {pmctl.metrics(resp)[\'rms_error\']:.6g} m")')
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,322 @@
+"""The tuner's simulations, without Panel: the loop its settings build, one run, and a runner.
+
+:func:`build_loop` turns :class:`~pmctl.app.TunerSettings` into a loop of
+:func:`pmctl.closed_loop`; :func:`run_settings` simulates it with
+:func:`pmctl.simulate` (or :func:`pmctl.sampled.simulate_sampled`) and scores it with
+:func:`pmctl.metrics`, returning a failure as a message instead of raising;
+:class:`Runner` runs the latest requested settings in a background thread once the
+requests have paused for a moment (debounce), so that a page that asks for runs never
+waits for one.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+
+from .. import loops
+from .._limits import VALID_PRESSURE_RANGE
+from ..friction import friction
+from ..friction_models import lugre_friction, stribeck_friction
+from ..metrics import metrics
+from ..plant import muscle_plant
+from ..reference import reference
+from ..sampled import position_sensor, simulate_sampled
+from ..simulate import simulate
+from ..valve import pressure_valve
+from .settings import STATIC_RATIO, coefficients
+
+__all__ = ["METRIC_DISPLAY", "SAMPLED_TOLERANCES", "Runner", "TunerRun", "build_loop",
+           "format_metric", "run_settings"]
+
+#: Solver tolerances between samples of a sampled run (those of ``pmctl figures --only 12``).
+SAMPLED_TOLERANCES = {"rtol": 1e-8, "atol": 1e-10}
+
+#: How the page shows each entry of :func:`pmctl.metrics`: (label, factor, unit).
+METRIC_DISPLAY = {
+    "rms_error": ("RMS error", 1e3, "mm"),
+    "max_abs_error": ("max |e|", 1e3, "mm"),
+    "iae": ("IAE", 1e3, "mm s"),
+    "ise": ("ISE", 1e6, "mm^2 s"),
+    "mean_pressure": ("mean pressure", 1e-3, "kPa"),
+    "peak_pressure": ("peak pressure", 1e-3, "kPa"),
+    "time_at_pressure_limit": ("time at a pressure limit", 1.0, "s"),
+    "time_outside_model_range": ("time outside the identified band", 1.0, "s"),
+}
+
+
+def format_metric(key, value):
+    """A metric as the page shows it: 4 significant digits in the unit of :data:`METRIC_DISPLAY`.
+
+    Parameters
+    ----------
+    key : str
+        A key of :func:`pmctl.metrics`.
+    value : float
+        Its value in SI units (m, m s, m^2 s, Pa, s).
+
+    Returns
+    -------
+    str
+        The number, without its unit.
+
+    Examples
+    --------
+    >>> from pmctl.app.runs import format_metric
+    >>> format_metric("rms_error", 6.8123e-4)
+    '0.6812'
+    """
+    return f"{METRIC_DISPLAY[key][1] * value:.4g}"
+
+
+def friction_block(settings):
+    """The disturbance block of ``settings`` (its friction model, Coulomb and viscous levels)."""
+    levels = (settings.coulomb, STATIC_RATIO * settings.coulomb, settings.viscous)
+    if settings.friction == "stribeck":
+        return stribeck_friction(*levels)
+    if settings.friction == "lugre":
+        return lugre_friction(*levels)
+    return friction(settings.coulomb, settings.viscous)
+
+
+def build_loop(settings):
+    """The loop that ``settings`` describe, before its gains are applied.
+
+    Parameters
+    ----------
+    settings : TunerSettings
+        The page's settings.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        :func:`pmctl.closed_loop` of the blocks of :func:`pmctl.controller_blocks`
+        (on the ``model`` set and mass), the muscle on the ``plant`` set, the friction
+        block, the eq. 54 reference with the given offset and amplitude, and the valve
+        if ``valve_tau > 0``.
+
+    Examples
+    --------
+    >>> from pmctl.app import TunerSettings, build_loop
+    >>> build_loop(TunerSettings(valve_tau=0.03)).state_labels
+    ['plant_x', 'plant_v', 'valve_P', 'ndo_z']
+    """
+    s = settings.check()
+    controller, observer = loops.controller_blocks(s.controller, coefficients(s.model), M=s.mass)
+    return loops.closed_loop(controller, observer=observer,
+                             plant=muscle_plant(coefficients(s.plant), M=s.mass),
+                             disturbance=friction_block(s),
+                             reference=reference(amplitude=s.amplitude, offset=s.offset),
+                             valve=pressure_valve(s.valve_tau) if s.valve_tau > 0 else None)
+
+
+@dataclass
+class TunerRun:
+    """The outcome of one run of the tuner.
+
+    Parameters
+    ----------
+    settings : TunerSettings
+        The settings run (a copy).
+    resp : control.TimeResponseData or None
+        The response; None if the run failed.
+    metrics : dict or None
+        :func:`pmctl.metrics` of the response.
+    error : str or None
+        Why the run failed (the exception's message), or None.
+    seconds : float
+        Wall-clock time of building and simulating [s].
+    warnings : list of str
+        The response's pressure warnings (see :func:`pmctl.simulate`).
+    pressure_limits : tuple of float
+        The controller's pressure limits (P_min, P_max) [Pa].
+    band : tuple of float
+        Pressure band [Pa] where the plant's coefficient set was identified.
+    number : int
+        Number of the request that asked for the run (set by :class:`Runner`).
+    """
+
+    settings: object
+    resp: object = None
+    metrics: dict | None = None
+    error: str | None = None
+    seconds: float = 0.0
+    warnings: list = field(default_factory=list)
+    pressure_limits: tuple = (math.nan, math.nan)
+    band: tuple = VALID_PRESSURE_RANGE
+    number: int = 0
+
+    @property
+    def ok(self):
+        """Whether the run succeeded (bool)."""
+        return self.error is None
+
+
+def run_settings(settings):
+    """Build, simulate and score the loop of ``settings``; a failure becomes a message.
+
+    Parameters
+    ----------
+    settings : TunerSettings
+        The page's settings; ``settings.gains`` are passed as ``params``.
+
+    Returns
+    -------
+    TunerRun
+        With the response and :func:`pmctl.metrics` of it, or with ``error``
+        set for bad settings (ValueError), an unreadable coefficient file
+        (OSError) or a failed simulation (:class:`pmctl.SimulationError`, for
+        example the law's denominator H1 reaching 0).
+
+    Notes
+    -----
+    A continuous run is ``pmctl.simulate(loop, T=T, params=gains)``; a sampled one
+    ``simulate_sampled(loop, T=T, Ts=Ts, sensor=..., params=gains,
+    **SAMPLED_TOLERANCES)``: the numbers equal those of the same calls made by hand.
+
+    Examples
+    --------
+    >>> from pmctl.app import TunerSettings, run_settings
+    >>> run = run_settings(TunerSettings(T=1.0, gains={"pbc.eta_gain": 500.0}))
+    >>> run.ok, sorted(run.metrics)[:2]
+    (True, ['iae', 'ise'])
+    """
+    settings = copy.deepcopy(settings)
+    start = time.perf_counter()
+    run = TunerRun(settings)
+    try:
+        loop = build_loop(settings)
+        params = dict(settings.gains)
+        run.pressure_limits = _pressure_limits(loop, params)
+        band = getattr(coefficients(settings.plant), "pressure_range", None)
+        run.band = VALID_PRESSURE_RANGE if band is None else tuple(band)
+        if settings.sampled:
+            sensor = (position_sensor(settings.sensor_resolution, settings.sensor_noise)
+                      if settings.has_sensor else None)
+            run.resp = simulate_sampled(loop, T=settings.T, Ts=settings.Ts, sensor=sensor,
+                                        params=params, **SAMPLED_TOLERANCES)
+        else:
+            run.resp = simulate(loop, T=settings.T, params=params)
+        run.metrics = metrics(run.resp)
+        run.warnings = list(getattr(run.resp, "warnings", []))
+    except (ValueError, OSError, ArithmeticError) as exc:
+        run.resp, run.metrics, run.error = None, None, str(exc) or type(exc).__name__
+    run.seconds = time.perf_counter() - start
+    return run
+
+
+def _pressure_limits(loop, params):
+    merged = {**loop.params, **params}
+    for block in loop.syslist:
+        info = getattr(block, "pmctl_block", None)
+        if info is not None and info.role == "controller" and "P_min" in info.bounds:
+            return (float(merged[info.key("P_min")]), float(merged[info.key("P_max")]))
+    return (math.nan, math.nan)
+
+
+class Runner:
+    """Run the latest requested settings in a background thread, after a pause in requests.
+
+    Parameters
+    ----------
+    deliver : callable
+        ``deliver(run)`` receives each :class:`TunerRun`, in the worker thread;
+        a page hands it on to its own event loop.
+    debounce : float, default 0.15
+        A run starts once no newer request has come for this long [s], >= 0.
+    run : callable, default run_settings
+        What a run is: ``run(settings) -> TunerRun``.
+
+    Notes
+    -----
+    Requests that arrive while a run is going on replace one another: when the run
+    ends, only the latest is run. Every delivered run carries the number of the
+    request it answers; :attr:`latest` is the number of the newest request.
+
+    Examples
+    --------
+    >>> from pmctl.app import Runner, TunerSettings
+    >>> runs = []
+    >>> runner = Runner(runs.append, debounce=0.0)
+    >>> number = runner.request(TunerSettings(T=0.5))
+    >>> runner.wait(timeout=60), runs[-1].number == number, runs[-1].ok
+    (True, True, True)
+    >>> runner.close()
+    """
+
+    def __init__(self, deliver, *, debounce=0.15, run=run_settings):
+        if not (math.isfinite(debounce) and debounce >= 0):
+            raise ValueError(f"debounce must be a finite number >= 0 s, got {debounce!r}")
+        self._deliver, self._run, self.debounce = deliver, run, float(debounce)
+        self._cond = threading.Condition()
+        self._pending = None          # (number, settings, time of the request)
+        self._busy = False
+        self._closed = False
+        self.latest = 0
+        self.done = 0
+        self._thread = threading.Thread(target=self._work, name="pmctl-tuner", daemon=True)
+        self._thread.start()
+
+    def request(self, settings):
+        """Ask for a run of ``settings`` (copied now); return the request's number (int)."""
+        with self._cond:
+            self.latest += 1
+            self._pending = (self.latest, copy.deepcopy(settings), time.monotonic())
+            self._cond.notify_all()
+            return self.latest
+
+    @property
+    def idle(self):
+        """Whether no run is going on and none is waiting (bool)."""
+        with self._cond:
+            return self._pending is None and not self._busy
+
+    def wait(self, timeout=None):
+        """Wait until the runner is idle; return whether it is (bool) within ``timeout`` [s]."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._cond:
+            while self._pending is not None or self._busy:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return False
+                self._cond.wait(left)
+            return True
+
+    def close(self):
+        """Stop the worker thread after its current run; later requests are not run."""
+        with self._cond:
+            self._closed = True
+            self._pending = None
+            self._cond.notify_all()
+
+    def _work(self):
+        while True:
+            with self._cond:
+                while self._pending is None and not self._closed:
+                    self._cond.wait()
+                if self._closed:
+                    return
+                number, settings, asked = self._pending
+                delay = asked + self.debounce - time.monotonic()
+                if delay > 0:
+                    self._cond.wait(delay)   # a newer request restarts the pause
+                    continue
+                self._pending, self._busy = None, True
+            # the worker outlives any failure: a bug shows as a message, not a dead page
+            try:
+                result = self._run(settings)
+            except Exception as exc:
+                result = TunerRun(settings, error=f"unexpected {type(exc).__name__}: {exc}")
+            result.number = number
+            try:
+                self._deliver(result)
+            except Exception:
+                traceback.print_exc()
+            with self._cond:
+                self._busy = False
+                self.done = number
+                self._cond.notify_all()
