@@ -23,9 +23,18 @@ from .export import python_snippet
 from .runs import Runner, TunerRun, build_loop, run_settings
 from .settings import FRICTION_MODELS, GainSlider, TunerSettings, gain_sliders, slider_range
 
-__all__ = ["FRICTION_MODELS", "GainSlider", "Runner", "TunerRun", "TunerSettings",
+__all__ = ["FRICTION_MODELS", "GainSlider", "Runner", "TunerPage", "TunerRun", "TunerSettings",
            "build_loop", "gain_sliders", "python_snippet", "run_settings", "slider_range",
            "tuner"]
+
+
+def __getattr__(name):
+    # TunerPage needs Panel: imported on first use, so that pmctl.app imports without it
+    if name == "TunerPage":
+        from .page import TunerPage  # noqa: PLC0415
+
+        return TunerPage
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def tuner(settings=None, *, coeffs=None):
@@ -42,9 +51,11 @@ def tuner(settings=None, *, coeffs=None):
 
     Returns
     -------
-    object
-        A ``panel.Row``: the last expression of a cell displays it; ``.servable()``
-        or ``panel.serve`` serve it.
+    TunerPage
+        The page: as the last expression of a cell it displays itself; its
+        ``settings`` are what the controls show, ``last_good`` the run on display
+        (a :class:`TunerRun`), and ``layout`` the Panel object
+        (``page.layout.servable()`` serves it).
 
     Raises
     ------
@@ -62,11 +73,11 @@ def tuner(settings=None, *, coeffs=None):
         raise ImportError('the tuner needs Panel: pip install "pmctl[app]"') from exc
     if pn.state.curdoc is None:     # a notebook: load Panel's JavaScript once
         pn.extension()
-    return make_page(settings, coeffs=coeffs).layout
+    return make_page(settings, coeffs=coeffs)
 
 
 def make_page(settings=None, *, coeffs=None):
-    """A new :class:`~pmctl.app.page.TunerPage` (one per browser session)."""
+    """A new :class:`TunerPage` (one per browser session)."""
     from .page import TunerPage  # noqa: PLC0415 - needs Panel
 
     settings = TunerSettings() if settings is None else settings

@@ -48,7 +48,7 @@ def _round3(value):
 
 
 def _slider(name, start, end, step, value, **kwargs):
-    return pn.widgets.FloatSlider(name=name, start=min(start, value), end=max(end, value),
+    return pn.widgets.FloatSlider(label=name, start=min(start, value), end=max(end, value),
                                   step=step, value=value, sizing_mode="stretch_width", **kwargs)
 
 
@@ -66,9 +66,18 @@ class TunerPage:
 
     Notes
     -----
-    ``layout`` is the Panel object to serve or display. The first run starts once
-    the page is loaded; every change of a control asks for a new run.
+    ``layout`` is the Panel object to serve or display (the page displays itself in
+    a notebook and ``panel.panel(page)`` gives the layout); ``settings`` are the
+    settings last asked for, ``last_good`` and ``baseline`` the
+    :class:`~pmctl.app.TunerRun` shown and pinned. The first run starts once the page
+    is loaded; every change of a control asks for a new run.
     """
+
+    def __panel__(self):
+        return self.layout
+
+    def _repr_mimebundle_(self, include=None, exclude=None):
+        return self.layout._repr_mimebundle_(include, exclude)
 
     def __init__(self, settings=None, *, coefficient_files=(), debounce=0.15):
         self.settings = TunerSettings() if settings is None else settings
@@ -101,13 +110,13 @@ class TunerPage:
                 sets[f"file {Path(value).name}"] = value
         w = pn.widgets
         self.w = {
-            "controller": w.Select(name="controller", options=list(loops.CONTROLLERS),
+            "controller": w.Select(label="controller", options=list(loops.CONTROLLERS),
                                    value=s.controller),
-            "plant": w.Select(name="muscle (plant) coefficients", options=sets, value=s.plant),
-            "model": w.Select(name="controller's model coefficients", options=sets,
+            "plant": w.Select(label="muscle (plant) coefficients", options=sets, value=s.plant),
+            "model": w.Select(label="controller's model coefficients", options=sets,
                               value=s.model),
             "mass": _slider("mass M [kg]", 0.5, 10.0, 0.1, s.mass),
-            "friction": w.Select(name="friction model",
+            "friction": w.Select(label="friction model",
                                  options={v: k for k, v in FRICTION_MODELS.items()},
                                  value=s.friction),
             "coulomb": _slider("Coulomb level Fc [N]", 0.0, 50.0, 0.5, s.coulomb),
@@ -117,7 +126,7 @@ class TunerPage:
                                  1e3 * s.amplitude),
             "valve_tau": _slider("valve lag tau [ms] (0: none)", 0.0, 100.0, 1.0,
                                  1e3 * s.valve_tau),
-            "Ts": w.Select(name="sample period Ts", options=SAMPLE_PERIODS | (
+            "Ts": w.Select(label="sample period Ts", options=SAMPLE_PERIODS | (
                 {} if s.Ts in SAMPLE_PERIODS.values() else {f"{1e3 * s.Ts:g} ms": s.Ts}),
                 value=s.Ts),
             "sensor_resolution": _slider("sensor resolution [um] (0: none)", 0.0, 100.0, 1.0,
@@ -133,7 +142,7 @@ class TunerPage:
         self.gains_box = pn.Column(sizing_mode="stretch_width")
         self._make_gain_sliders(keep=s.gains)
         self._sensor_enable()
-        reset = pn.widgets.Button(name="default gains", button_type="light")
+        reset = pn.widgets.Button(label="default gains", color="light")
         reset.on_click(lambda event: self._make_gain_sliders(keep={}, run=True))
         card = partial(pn.Card, sizing_mode="stretch_width", margin=(4, 0))
         self.sidebar = pn.Column(
@@ -275,8 +284,8 @@ class TunerPage:
         self.error = pn.pane.HTML("", sizing_mode="stretch_width", margin=(0, 10))
         self.notes = pn.pane.HTML("", sizing_mode="stretch_width", margin=(0, 10))
         self.table = pn.pane.HTML(self._table_html(), margin=(0, 10))
-        pin = pn.widgets.Button(name="pin as baseline", button_type="primary")
-        clear = pn.widgets.Button(name="clear baseline", button_type="light")
+        pin = pn.widgets.Button(label="pin as baseline", color="primary")
+        clear = pn.widgets.Button(label="clear baseline", color="light")
         pin.on_click(self._pin)
         clear.on_click(self._clear)
         self.snippet = pn.pane.HTML("", sizing_mode="stretch_width")

@@ -103,7 +103,7 @@ def build_loop(settings):
     --------
     >>> from pmctl.app import TunerSettings, build_loop
     >>> build_loop(TunerSettings(valve_tau=0.03)).state_labels
-    ['plant_x', 'plant_v', 'valve_P', 'ndo_z']
+    ['valve_P', 'plant_x', 'plant_v', 'ndo_z']
     """
     s = settings.check()
     controller, observer = loops.controller_blocks(s.controller, coefficients(s.model), M=s.mass)

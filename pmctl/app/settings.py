@@ -4,7 +4,7 @@ Everything here is independent of Panel, so that the tuner's logic is tested wit
 browser. :class:`TunerSettings` holds every choice of the page (controller, muscle,
 mass, friction, reference, rig options, gains) and round-trips through JSON;
 :func:`gain_sliders` turns the design gains that a controller's blocks declare
-(``block.pmctl_block.gains``, each with its :class:`~pmctl._block.Bound`) into slider
+(``block.pmctl_block.gains``, each with its ``Bound``) into slider
 descriptions, so that a controller added to :data:`pmctl.CONTROLLERS` gets its sliders
 without any change here.
 """
@@ -246,8 +246,9 @@ def slider_range(bound, default):
 
     Parameters
     ----------
-    bound : pmctl._block.Bound
-        The gain's valid range.
+    bound : object
+        The gain's valid range: a ``Bound`` of ``block.pmctl_block.bounds``, with
+        attributes ``lower`` and ``upper`` (None when open-ended).
     default : float
         Its default value.
 
