@@ -61,7 +61,7 @@ class TunerPage:
         Initial settings; default :class:`~pmctl.app.TunerSettings`'s.
     coefficient_files : list of str, optional
         Coefficient files offered besides C, C1 and C2.
-    debounce : float, default 0.15
+    debounce : float, default 0.1
         Pause in slider moves after which a run starts [s].
 
     Notes
@@ -79,7 +79,7 @@ class TunerPage:
     def _repr_mimebundle_(self, include=None, exclude=None):
         return self.layout._repr_mimebundle_(include, exclude)
 
-    def __init__(self, settings=None, *, coefficient_files=(), debounce=0.15):
+    def __init__(self, settings=None, *, coefficient_files=(), debounce=0.1):
         self.settings = TunerSettings() if settings is None else settings
         self.coefficient_files = [str(p) for p in coefficient_files]
         self.baseline = None
@@ -225,8 +225,8 @@ class TunerPage:
     # --- plots ---------------------------------------------------------------------
     def _make_plots(self):
         empty = {"t": [], **{name: [] for name in SIGNALS}}
-        self.source = ColumnDataSource(dict(empty))
-        self.base_source = ColumnDataSource(dict(empty))
+        self.source = ColumnDataSource(dict(empty), name="pmctl-current")
+        self.base_source = ColumnDataSource(dict(empty), name="pmctl-baseline")
         options = {"height": 210, "sizing_mode": "stretch_width",
                    "tools": "pan,box_zoom,reset,save", "toolbar_location": "right"}
         x = figure(title="contraction x and reference x_ref", y_axis_label="mm", **options)

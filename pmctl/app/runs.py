@@ -226,7 +226,7 @@ class Runner:
     deliver : callable
         ``deliver(run)`` receives each :class:`TunerRun`, in the worker thread;
         a page hands it on to its own event loop.
-    debounce : float, default 0.15
+    debounce : float, default 0.1
         A run starts once no newer request has come for this long [s], >= 0.
     run : callable, default run_settings
         What a run is: ``run(settings) -> TunerRun``.
@@ -248,7 +248,7 @@ class Runner:
     >>> runner.close()
     """
 
-    def __init__(self, deliver, *, debounce=0.15, run=run_settings):
+    def __init__(self, deliver, *, debounce=0.1, run=run_settings):
         if not (math.isfinite(debounce) and debounce >= 0):
             raise ValueError(f"debounce must be a finite number >= 0 s, got {debounce!r}")
         self._deliver, self._run, self.debounce = deliver, run, float(debounce)
