@@ -41,6 +41,7 @@ extensions = [
     "numpydoc",
     "myst_nb",
     "api_pages",    # _ext/api_pages.py
+    "gallery_cards",  # _ext/gallery_cards.py: the gallery's cards with thumbnails
 ]
 
 exclude_patterns = ["_build", "_ext", "_templates", "**.ipynb_checkpoints"]

@@ -47,7 +47,10 @@ def serve(port=5006, *, address="localhost", coeffs=None):
     bokeh.server.server.Server
         Listening already; ``server.start()`` and ``server.io_loop.start()`` run it.
     """
-    import panel as pn  # noqa: PLC0415 - the 'app' extra
+    try:
+        import panel as pn  # noqa: PLC0415 - the 'app' extra
+    except ImportError as exc:
+        raise ImportError('pmctl app needs Panel: pip install "pmctl[app]"') from exc
 
     from . import make_page  # noqa: PLC0415
 
