@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import socket
 import subprocess
 import sys
 import threading
@@ -337,6 +338,20 @@ def test_cli_rejects_a_bad_port():
     assert result.returncode == 2
     assert result.stderr == "pmctl: error: port must be an integer from 1 to 65535, " \
                             "got 70000\n"
+
+
+def test_cli_reports_a_port_in_use():
+    pytest.importorskip("panel")
+    with socket.socket() as taken:
+        taken.bind(("localhost", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = subprocess.run([sys.executable, "-m", "pmctl", "app", "--port", str(port)],
+                                capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 2
+    assert result.stderr.startswith("pmctl: error: ")
+    assert result.stderr.count("\n") == 1
+    assert "the tuner is at" not in result.stdout
 
 
 @pytest.mark.slow

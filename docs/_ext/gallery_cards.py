@@ -54,8 +54,12 @@ def _note_main_figure(app, doctree):
     if not images:
         return
     main = next((n for n in images if _tagged(n)), images[0])
-    _, path = env.relfn2path(main["uri"], env.docname)
-    env.pmctl_gallery_figures[env.docname] = path
+    # Sphinx's image collector (also on doctree-read) may have made the URI relative to
+    # the source folder already, with the file it found in "candidates"
+    found = main.get("candidates", {}).get("*")
+    path = (Path(env.srcdir) / found if found
+            else Path(env.relfn2path(main["uri"], env.docname)[1]))
+    env.pmctl_gallery_figures[env.docname] = str(path)
 
 
 class GalleryCards(SphinxDirective):
@@ -64,6 +68,7 @@ class GalleryCards(SphinxDirective):
     required_arguments = 1
 
     def run(self):
+        """The cards, in a grid, with the style that lays them out."""
         env = self.env
         base = str(Path(env.docname).parent)
         pattern = self.arguments[0] if base == "." else f"{base}/{self.arguments[0]}"

@@ -235,7 +235,7 @@ class Runner:
     -----
     Requests that arrive while a run is going on replace one another: when the run
     ends, only the latest is run. Every delivered run carries the number of the
-    request it answers; :attr:`latest` is the number of the newest request.
+    request it answers; ``latest`` is the number of the newest request.
 
     Examples
     --------

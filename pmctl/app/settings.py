@@ -256,10 +256,10 @@ def slider_range(bound, default):
     -------
     start, end : float
         The slider's range: the bound's when both its ends are finite, else the default
-        divided and multiplied by :data:`SPAN` (100), clipped to the bound; for a
+        divided and multiplied by 100 (``SPAN``), clipped to the bound; for a
         default <= 0, one unit either side of it, clipped to the bound.
     log : bool
-        True when start > 0 and end / start >= :data:`LOG_RATIO` (100).
+        True when start > 0 and end / start >= 100 (``LOG_RATIO``).
 
     Examples
     --------
