@@ -3,7 +3,8 @@
 Playwright drives the system's headless Chromium (Debian's package ``chromium``; no
 browser download, no network). Under ``CI=true`` these tests run and never skip: a
 missing Chromium or Playwright is an error there. Elsewhere they skip, saying what is
-missing. The screenshot goes to ``$PMCTL_ARTIFACTS`` (default ``artifacts/`` in the
+missing. The screenshots (``tuner.png``, the first screen, which the docs show, and
+``tuner-full-page.png``) go to ``$PMCTL_ARTIFACTS`` (default ``artifacts/`` in the
 repository), which CI keeps.
 """
 
@@ -249,8 +250,10 @@ def test_baseline_and_screenshot(page):
                              ".data.e.length")
     assert baseline == 1001
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    path = ARTIFACTS / "tuner.png"
-    page.screenshot(path=str(path), full_page=True)
-    data = path.read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    assert len(data) > 50_000
+    for name, full in (("tuner.png", False), ("tuner-full-page.png", True)):
+        path = ARTIFACTS / name
+        path.unlink(missing_ok=True)
+        page.screenshot(path=str(path), full_page=full)
+        data = path.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        assert len(data) > 50_000

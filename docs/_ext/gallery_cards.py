@@ -35,7 +35,7 @@ CSS = """<style>
   gap: 1rem; margin: 1rem 0 2rem;}
 .pmctl-gallery-card {border: 1px solid var(--color-background-border, #ddd);
   border-radius: 6px; padding: 0.5rem; background: var(--color-background-secondary, #fafafa);}
-.pmctl-gallery-card img {width: 100%; height: 9rem; object-fit: contain; background: white;}
+.pmctl-gallery-card img {width: 100%; height: 10rem; object-fit: contain; background: white;}
 .pmctl-gallery-card p {margin: 0.4rem 0 0; font-size: 0.9em; line-height: 1.3;}
 </style>"""
 
