@@ -77,7 +77,7 @@ def wait_shown(tab, after):
             state, request, shown, text = None, 0, 0, ""
         if state == "done" and request > after and shown == request:
             return request, text
-        tab.wait_for_timeout(5)
+        tab.wait_for_timeout(20)
 
 
 def main():

@@ -214,19 +214,45 @@ def test_bad_json(text, words):
 # --- runner -------------------------------------------------------------------------
 
 
-def test_runner_runs_only_the_latest_of_quick_requests():
+def test_runner_runs_the_first_and_the_latest_of_a_burst():
     ran, delivered = [], []
+    started, release = threading.Event(), threading.Event()
 
     def fake(settings):
         ran.append(settings.mass)
+        started.set()
+        release.wait(30)
         return TunerRun(settings)
 
-    runner = Runner(delivered.append, debounce=0.3, run=fake)
-    for mass in (1.0, 2.0, 3.0, 4.0):
+    runner = Runner(delivered.append, debounce=2.0, run=fake)
+    runner.request(TunerSettings(mass=1.0))      # after a pause: runs at once, not in 2 s
+    assert started.wait(1.5)
+    for mass in (2.0, 3.0, 4.0):                # the rest of the burst: only the last runs
         runner.request(TunerSettings(mass=mass))
+    release.set()
     assert runner.wait(timeout=30)
-    assert ran == [4.0]
-    assert [r.number for r in delivered] == [4]
+    assert ran == [1.0, 4.0]
+    assert [r.number for r in delivered] == [1, 4]
+    runner.close()
+
+
+def test_a_burst_waits_for_a_pause():
+    ran = []
+
+    def fake(settings):
+        ran.append((settings.mass, time.monotonic()))
+        return TunerRun(settings)
+
+    runner = Runner(lambda run: None, debounce=0.5, run=fake)
+    runner.request(TunerSettings(mass=1.0))
+    assert runner.wait(timeout=30)
+    first = time.monotonic()
+    runner.request(TunerSettings(mass=2.0))      # within 0.5 s of the first: a burst
+    asked = time.monotonic()
+    assert runner.wait(timeout=30)
+    if asked - first < 0.4:                       # (a slow machine may end the burst)
+        assert ran[1][1] - asked >= 0.45
+    assert [m for m, _ in ran] == [1.0, 2.0]
     runner.close()
 
 

@@ -219,7 +219,7 @@ def _pressure_limits(loop, params):
 
 
 class Runner:
-    """Run the latest requested settings in a background thread, after a pause in requests.
+    """Run the latest requested settings in a background thread, debounced.
 
     Parameters
     ----------
@@ -227,14 +227,18 @@ class Runner:
         ``deliver(run)`` receives each :class:`TunerRun`, in the worker thread;
         a page hands it on to its own event loop.
     debounce : float, default 0.1
-        A run starts once no newer request has come for this long [s], >= 0.
+        Requests less than this apart [s], >= 0, form a burst (a slider being
+        dragged): the first of a burst runs at once, the others wait until no newer
+        request has come for this long, and only the latest of them runs.
     run : callable, default run_settings
         What a run is: ``run(settings) -> TunerRun``.
 
     Notes
     -----
     Requests that arrive while a run is going on replace one another: when the run
-    ends, only the latest is run. Every delivered run carries the number of the
+    ends, only the latest is run. A single change (a click, a key press) therefore
+    starts its run without delay, and a drag shows its first position at once and its
+    last one when it stops. Every delivered run carries the number of the
     request it answers; ``latest`` is the number of the newest request.
 
     Examples
@@ -253,7 +257,8 @@ class Runner:
             raise ValueError(f"debounce must be a finite number >= 0 s, got {debounce!r}")
         self._deliver, self._run, self.debounce = deliver, run, float(debounce)
         self._cond = threading.Condition()
-        self._pending = None          # (number, settings, time of the request)
+        self._pending = None          # (number, settings, time to start)
+        self._asked = -math.inf       # time of the last request
         self._busy = False
         self._closed = False
         self.latest = 0
@@ -265,7 +270,10 @@ class Runner:
         """Ask for a run of ``settings`` (copied now); return the request's number (int)."""
         with self._cond:
             self.latest += 1
-            self._pending = (self.latest, copy.deepcopy(settings), time.monotonic())
+            now = time.monotonic()
+            start = now + self.debounce if now - self._asked < self.debounce else now
+            self._asked = now
+            self._pending = (self.latest, copy.deepcopy(settings), start)
             self._cond.notify_all()
             return self.latest
 
@@ -300,8 +308,8 @@ class Runner:
                     self._cond.wait()
                 if self._closed:
                     return
-                number, settings, asked = self._pending
-                delay = asked + self.debounce - time.monotonic()
+                number, settings, start = self._pending
+                delay = start - time.monotonic()
                 if delay > 0:
                     self._cond.wait(delay)   # a newer request restarts the pause
                     continue
