@@ -20,6 +20,7 @@ from pmctl.app import (
     TunerSettings,
     build_loop,
     gain_sliders,
+    make_page,
     python_snippet,
     run_settings,
     slider_range,
@@ -344,6 +345,18 @@ def test_page_shows_the_run_of_its_controls(extra_controller):
     assert page.last_good is good
     assert "H1" in page.error.object
     assert "data-state='failed'" in page.status.object
+    page.runner.close()
+
+
+def test_a_coefficient_file_is_offered_and_chosen(muscle_file):
+    pytest.importorskip("panel")
+    page = make_page(TunerSettings(T=1.0), coeffs=muscle_file)
+    assert _settled(page)
+    assert page.w["plant"].options["file muscle.json"] == muscle_file
+    assert page.w["plant"].value == page.w["model"].value == muscle_file
+    assert page.last_good.band == (160e3, 400e3)
+    assert page.last_good.metrics == run_settings(TunerSettings(
+        T=1.0, plant=muscle_file, model=muscle_file, gains=page.gains)).metrics
     page.runner.close()
 
 
