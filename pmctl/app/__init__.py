@@ -21,11 +21,10 @@ from __future__ import annotations
 from ..coefficients import TABLE1
 from .export import python_snippet
 from .runs import Runner, TunerRun, build_loop, run_settings
-from .settings import FRICTION_MODELS, GainSlider, TunerSettings, gain_sliders, slider_range
+from .settings import GainSlider, TunerSettings, gain_sliders, slider_range
 
-__all__ = ["FRICTION_MODELS", "GainSlider", "Runner", "TunerPage", "TunerRun", "TunerSettings",
-           "build_loop", "gain_sliders", "python_snippet", "run_settings", "slider_range",
-           "tuner"]
+__all__ = ["GainSlider", "Runner", "TunerPage", "TunerRun", "TunerSettings", "build_loop",
+           "gain_sliders", "python_snippet", "run_settings", "slider_range", "tuner"]
 
 
 def __getattr__(name):
@@ -38,7 +37,7 @@ def __getattr__(name):
 
 
 def tuner(settings=None, *, coeffs=None):
-    """The tuner's page as a Panel layout, to display inline in a notebook.
+    """The tuner's page, to display inline in a notebook.
 
     Parameters
     ----------
