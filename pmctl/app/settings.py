@@ -61,7 +61,7 @@ class TunerSettings:
     mass : float, default 3.0
         Mass M [kg], > 0, of the plant and of the controller's model.
     friction : str, default "coulomb"
-        A key of :data:`FRICTION_MODELS`.
+        ``"coulomb"`` (pmctl.friction), ``"stribeck"`` or ``"lugre"`` (``FRICTION_MODELS``).
     coulomb : float, default 10.0
         Coulomb friction level [N], >= 0 (> 0 for LuGre).
     viscous : float, default 0.0
