@@ -31,7 +31,8 @@ def _time_where(t, mask):
     return np.sum(widths * mask, axis=-1)
 
 
-def metric_arrays(t, e, P, *, P_min=P_MIN_DEFAULT, P_max=P_MAX_DEFAULT, limit_tol=1.0):
+def metric_arrays(t, e, P, *, P_min=P_MIN_DEFAULT, P_max=P_MAX_DEFAULT, limit_tol=1.0,
+                  band=VALID_PRESSURE_RANGE):
     """The entries of :func:`metrics` from sampled error and pressure, along the last axis.
 
     Parameters
@@ -42,13 +43,15 @@ def metric_arrays(t, e, P, *, P_min=P_MIN_DEFAULT, P_max=P_MAX_DEFAULT, limit_to
         Tracking error [m] and pressure [Pa], shape (..., n).
     P_min, P_max, limit_tol : float
         As for :func:`metrics` [Pa].
+    band : tuple of float or None, default (150e3, 420e3)
+        Pressure band [Pa] of the muscle's coefficients (None: unknown).
 
     Returns
     -------
     dict
         The keys of :data:`METRIC_UNITS`, each a float or an array of shape (...).
     """
-    low, high = VALID_PRESSURE_RANGE
+    low, high = (-np.inf, np.inf) if band is None else band
     return {
         "rms_error": np.sqrt(np.mean(e**2, axis=-1)),
         "max_abs_error": np.max(np.abs(e), axis=-1),
@@ -94,8 +97,10 @@ def metrics(resp, t_from=0.0, *, P_min=P_MIN_DEFAULT, P_max=P_MAX_DEFAULT, limit
         ``rms_error`` [m] (root mean square of the samples), ``max_abs_error``
         [m], ``iae`` [m s] (integral of abs(e), trapezoidal), ``ise`` [m^2 s],
         ``mean_pressure`` and ``peak_pressure`` [Pa], ``time_at_pressure_limit``
-        [s] and ``time_outside_model_range`` [s] (P outside the 150-420 kPa
-        band where Table 1 was identified). Units: :data:`METRIC_UNITS`.
+        [s] and ``time_outside_model_range`` [s] (P outside the band the
+        muscle's coefficients were identified over: the response's
+        ``pressure_range`` from :func:`~pmctl.simulate`, else Table 1's
+        150-420 kPa; 0 when the band is unknown). Units: :data:`METRIC_UNITS`.
 
     Examples
     --------
@@ -111,5 +116,6 @@ def metrics(resp, t_from=0.0, *, P_min=P_MIN_DEFAULT, P_max=P_MAX_DEFAULT, limit
     t = np.asarray(resp.time, dtype=float)
     keep = window(t, t_from)
     values = metric_arrays(t[keep], signal(resp, "e")[keep], signal(resp, "P")[keep],
-                           P_min=P_min, P_max=P_max, limit_tol=limit_tol)
+                           P_min=P_min, P_max=P_max, limit_tol=limit_tol,
+                           band=getattr(resp, "pressure_range", VALID_PRESSURE_RANGE))
     return {k: float(v) for k, v in values.items()}

@@ -6,8 +6,9 @@ import numpy as np
 
 from ._block import FINITE, BlockInfo, Bound, make_block
 from ._checks import check_damping
+from ._limits import VALID_PRESSURE_RANGE
 from ._vector import rows
-from .coefficients import COEFFICIENT_KEYS, resolve_coefficients, spring_breakpoint
+from .coefficients import COEFFICIENT_KEYS, TABLE1, resolve_coefficients, spring_breakpoint
 from .model import net_muscle_force
 
 __all__ = ["COEFFICIENT_BOUNDS", "MASS_BOUND", "muscle_plant"]
@@ -17,6 +18,20 @@ COEFFICIENT_BOUNDS = dict.fromkeys(COEFFICIENT_KEYS, FINITE)
 MASS_BOUND = Bound("mass M", "kg", lower=0.0, lower_open=True)
 GRAVITY_BOUND = Bound("gravity g", "m/s^2", lower=0.0)
 BLEND_BOUND = Bound("damping blend velocity v_blend", "m/s", lower=0.0, lower_open=True)
+
+
+def identified_pressure_range(coeffs):
+    """Pressures [Pa] a coefficient set was identified over, or None when unknown.
+
+    A :class:`~pmctl.CoefficientSet` carries its own; Table 1's sets (by name or by
+    value) were identified over :data:`~pmctl._limits.VALID_PRESSURE_RANGE`.
+    """
+    if getattr(coeffs, "pressure_range", None) is not None:
+        return tuple(coeffs.pressure_range)
+    values = resolve_coefficients(coeffs)
+    if any(values == dict(preset) for preset in TABLE1.values()):
+        return VALID_PRESSURE_RANGE
+    return None
 
 
 def coefficient_relations(local) -> None:
@@ -70,7 +85,10 @@ def muscle_plant(coeffs="C", *, M=3.0, g=9.81, damping="velocity", v_blend=1e-3,
     K0, K1 are Table 1's ``Km`` below the breakpoint P* (about 224.8 kPa)
     and ``Kn`` from P* up, a continuous piecewise-linear law. The model was
     identified for about 150-420 kPa; outside that band it still evaluates,
-    but its damping or force may lose physical meaning.
+    but its damping or force may lose physical meaning. The band a set was
+    identified over (Table 1's, or a :class:`~pmctl.CoefficientSet`'s own) is
+    kept in ``plant.pmctl_block.options["pressure_range"]`` (None when
+    unknown), and :func:`~pmctl.simulate` warns when a run leaves it.
 
     Examples
     --------
@@ -94,6 +112,7 @@ def muscle_plant(coeffs="C", *, M=3.0, g=9.81, damping="velocity", v_blend=1e-3,
         relations=coefficient_relations,
         rest_state=lambda op, local: [op["x"], op["v"]],
         feedthrough=False,
+        options={"pressure_range": identified_pressure_range(coeffs)},
     )
 
     def updfcn(t, state, u, params):

@@ -186,9 +186,11 @@ def simulate(sys, T=10.0, *, dt=0.01, x0=None, params=None, inputs=0.0,
     -------
     control.TimeResponseData
         Outputs, states and inputs on the output grid, labelled as ``sys``,
-        with an extra attribute ``warnings``: sentences on time spent at a
-        controller's pressure limit or outside the 150-420 kPa band where
-        Table 1 was identified (empty when neither happened).
+        with two extra attributes: ``pressure_range``, the band [Pa] the
+        muscle's coefficients were identified over (150-420 kPa for Table 1,
+        a coefficient file's own, None when unknown), and ``warnings``:
+        sentences on time spent at a controller's pressure limit or outside
+        that band (empty when neither happened).
 
     Raises
     ------
@@ -271,16 +273,23 @@ def _checked(resp, sys, T):
             row, col = np.argwhere(bad)[0]
             raise SimulationError(
                 f"{kind} {labels[row]!r} became non-finite at t = {resp.time[col]:.4g} s")
+    resp.pressure_range = identified_range(sys)
     resp.warnings = _pressure_warnings(sys, resp)
     return resp
+
+
+def identified_range(sys):
+    """Pressure range [Pa] the loop's muscle coefficients were identified over (None: unknown)."""
+    for plant in _blocks_by_role(sys, "plant")[:1]:
+        return plant.pmctl_block.options.get("pressure_range")
+    return None
 
 
 def _pressure_warnings(sys, resp):
     """Sentences on time spent at a pressure limit or outside the identified band."""
     if "P" not in (resp.output_labels or []) or resp.time.size < 2:
         return []
-    from ._limits import VALID_PRESSURE_RANGE  # noqa: PLC0415 - avoids an import cycle
-    from .metrics import _time_where  # noqa: PLC0415
+    from .metrics import _time_where  # noqa: PLC0415 - avoids an import cycle
 
     P, t = signal(resp, "P"), resp.time
     found = []
@@ -291,10 +300,12 @@ def _pressure_warnings(sys, resp):
             found.append(f"pressure at a limit of {block.name} ([{local['P_min']:g}, "
                          f"{local['P_max']:g}] Pa) for {at:.3g} s")
             break
-    low, high = VALID_PRESSURE_RANGE
+    if resp.pressure_range is None:
+        return found
+    low, high = resp.pressure_range
     outside = _time_where(t, (P < low) | (P > high))
     if outside > 0:
-        found.append(f"pressure outside the {low / 1e3:g}-{high / 1e3:g} kPa band where Table 1 "
-                     f"was identified for {outside:.3g} s (first at t = "
+        found.append(f"pressure outside the {low / 1e3:g}-{high / 1e3:g} kPa band where the "
+                     f"muscle's coefficients were identified for {outside:.3g} s (first at t = "
                      f"{t[np.argmax((P < low) | (P > high))]:.3g} s)")
     return found

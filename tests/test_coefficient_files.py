@@ -8,6 +8,7 @@ from pmctl import (
     CoefficientSet,
     closed_loop,
     load_coefficients,
+    metrics,
     muscle_plant,
     ndo,
     pbc_controller,
@@ -70,3 +71,20 @@ def test_wrong_unit_and_bad_values_are_rejected(tmp_path):
         CoefficientSet("C", pressure_range=(3e5, 1e5))
     with pytest.raises(ValueError, match="no such file"):
         coefficients_argument(str(tmp_path / "missing.json"))
+
+
+def test_pressure_warnings_use_the_band_the_coefficients_were_identified_over():
+    table1 = simulate(closed_loop("pbcndo"), T=2.0)
+    assert table1.pressure_range == (150e3, 420e3)
+    narrow = CoefficientSet("C", pressure_range=(250e3, 300e3))      # the same muscle
+    loop = closed_loop(pbc_controller(narrow), plant=muscle_plant(narrow), observer=ndo(narrow))
+    resp = simulate(loop, T=2.0)
+    assert resp.pressure_range == (250e3, 300e3)
+    assert any("outside the 250-300 kPa band" in w for w in resp.warnings)
+    assert metrics(resp)["time_outside_model_range"] > 0.0
+    unknown = simulate(closed_loop(pbc_controller(ONE_LINE, M=20.0, P_max=1e6),
+                                   plant=muscle_plant(ONE_LINE, M=20.0),
+                                   observer=ndo(ONE_LINE, M=20.0)), T=1.0)
+    assert unknown.pressure_range is None
+    assert not any("band" in w for w in unknown.warnings)
+    assert metrics(unknown)["time_outside_model_range"] == 0.0

@@ -1,5 +1,6 @@
 """Dynamic fit: exact on noise-free records, honest and predictive with rig-like noise."""
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -84,18 +85,20 @@ def test_noisy_fit_is_honest_and_predicts_a_held_out_record(noisy_fit):
 
 
 @pytest.mark.slow
-def test_damping_only_fit_carries_the_static_uncertainty(noisy_fit):
-    coeffs, mass, static, joint = noisy_fit
-    truth = records(0, dt=1e-3, T=20.0, bandwidth=0.2)
-    noisy = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(truth)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)
-        fit = fit_dynamic(noisy, M=[mass, 2 * mass], static=static)
-    # static F and K held at their noisy values: the damping absorbs part of their error,
-    # and its intervals say so (wider than those of the joint fit, and containing the truth)
-    assert all(inside(fit, coeffs, DAMPING).values())
-    for key in DAMPING:
-        assert fit.stderr[key] > joint.stderr[key]
+def test_damping_only_fit_carries_the_static_uncertainty():
+    # the same exact static coefficients, once with a negligible covariance and once with
+    # a large one: the damping held on them inherits that uncertainty, G C G^T
+    record = {k: v[:3000] for k, v in records(-1)[0].items()}
+    record = measurement_noise(record, {"x": 10e-6}, seed=3)
+    exact = fit_static(measurement_noise(synthetic_static("C", STATIC_PRESSURES[1:8]),
+                                         {"F": 1e-6}, seed=4))
+    loose = dataclasses.replace(exact, estimates=dataclasses.replace(
+        exact.estimates, covariance=exact.estimates.covariance * 1e10))
+    kw = {"M": 3.0, "free": ("B0i", "B0d"), "pressure_cutoff": None}
+    tight, wide = (fit_dynamic(record, static=s, **kw) for s in (exact, loose))
+    assert tight.coeffs["B0i"] == wide.coeffs["B0i"]           # same fit, other intervals
+    for key in ("B0i", "B0d"):
+        assert wide.stderr[key] > 3 * tight.stderr[key]
 
 
 def test_a_record_without_deflation_cannot_identify_the_deflation_damping():

@@ -276,26 +276,17 @@ def _with_ties(problem, keys, values):
     return out
 
 
-def pressure_noise_level(raw, filtered, cutoff, dt):
-    """White pressure noise [Pa] in what the filter removed, and the signal it removed [Pa].
+def pressure_noise_level(raw, filtered, dt):
+    """Standard deviation [Pa] of the white pressure noise in what the filter removed.
 
-    White noise has a flat spectrum: its level is read off the upper half of the
-    band (far from any excitation), E|X_k|^2 = n sigma^2 for the discrete Fourier
-    transform X of n samples. What the filter removed between the cutoff and
-    twice it, beyond that level, is pressure *signal* the filter took away.
+    White noise has a flat spectrum, so its level is read off the upper half of
+    the band, far from any excitation: E|X_k|^2 = n sigma^2 for the discrete
+    Fourier transform X of n samples.
     """
     removed = raw - filtered
-    n = removed.size
     power = np.abs(np.fft.rfft(removed)) ** 2
-    f = np.fft.rfftfreq(n, dt)
-    nyquist = 0.5 / dt
-    sigma = math.sqrt(float(np.mean(power[f > 0.5 * nyquist])) / n)
-    near = (f > cutoff) & (f < 2.0 * cutoff)
-    in_band = 2.0 * float(np.sum(power[near])) / n**2           # mean square in the band
-    noise = 2.0 * sigma**2 * near.sum() / n                       # white noise's share
-    # the noise's share scatters by noise / sqrt(bins): only an excess beyond that counts
-    excess = in_band - noise - 3.0 * noise / math.sqrt(max(near.sum(), 1))
-    return sigma, math.sqrt(max(excess, 0.0))
+    f = np.fft.rfftfreq(removed.size, dt)
+    return math.sqrt(float(np.mean(power[f > 0.25 / dt])) / removed.size)
 
 
 def _input_noise(problem, solution, noise, smooth, realisations, seed):

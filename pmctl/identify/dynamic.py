@@ -25,16 +25,21 @@ low-pass filtered (zero phase, Butterworth of order 8 applied forward and
 backward) at ``pressure_cutoff``, by default half the lowest natural frequency
 sqrt(K / M) / (2 pi) of the loaded muscle over the record's pressures. An
 excitation from :func:`~pmctl.identify.excitation` with a bandwidth under a
-twelfth of that frequency passes unchanged; a record should start and end with
-the pressure held for a second or so (as :func:`~pmctl.identify.excitation`'s
-do), since the filter cannot know the pressure beyond the record's ends.
+twelfth of that frequency passes unchanged (its content above six bandwidths is
+below 1e-8 of its own); a faster one loses part of its pressure signal to the
+filter, and the fit is biased by it. A record should start and end with the
+pressure held for a second or so (as :func:`~pmctl.identify.excitation`'s do),
+since the filter cannot know the pressure beyond the record's ends.
+
+What the filter leaves of the noise, below the cutoff, still moves the model:
+its effect on the estimates is propagated from noise realisations of the
+measured level (``pressure_noise``) into their covariance.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -216,10 +221,12 @@ def _lowpass(values, t, cutoff):
     if cutoff >= nyquist:
         return values
     sos = butter(8, cutoff / nyquist, output="sos")
-    # pad by several filter time constants: scipy's default of a few samples leaves
-    # start-up transients of tens of Pa deep inside the record
+    # pad by several filter time constants (scipy's default of a few samples leaves
+    # start-up transients of tens of Pa deep inside the record), with the record mirrored
+    # about its ends: the default odd extension pins the filtered pressure to the first
+    # and last samples, noise included
     pad = min(values.size - 1, math.ceil(5.0 * 2.0 * nyquist / cutoff))
-    return sosfiltfilt(sos, values, padlen=pad)
+    return sosfiltfilt(sos, values, padtype="even", padlen=pad)
 
 
 def _filtered(data, cutoff):
@@ -229,26 +236,13 @@ def _filtered(data, cutoff):
 
 
 def _pressure_noise(setting, data, filtered, cutoff):
-    """Standard deviation of each record's pressure noise [Pa] (0: not accounted for).
-
-    Warns when the filter removed pressure signal as well as noise.
-    """
-    if cutoff is not None:
-        for i, (d, f) in enumerate(zip(data, filtered, strict=True)):
-            _sigma, signal = pressure_noise_level(d["P"], f["P"], cutoff,
-                                                 float(np.mean(np.diff(d["t"]))))
-            if signal > 1.0:
-                warnings.warn(
-                    f"the pressure filter at {cutoff:.3g} Hz removes about {signal:.3g} Pa "
-                    f"(RMS) of record {i}'s pressure signal, not only noise; that biases the "
-                    "fit. Use an excitation slower than a twelfth of the muscle's natural "
-                    "frequency, or set pressure_cutoff", UserWarning, stacklevel=3)
+    """Standard deviation of each record's pressure noise [Pa] (0: not accounted for)."""
     if setting is None or setting == 0:
         return [0.0] * len(data)
     if setting == "auto":
         if cutoff is None:
             return [0.0] * len(data)
-        return [pressure_noise_level(d["P"], f["P"], cutoff, float(np.mean(np.diff(d["t"]))))[0]
+        return [pressure_noise_level(d["P"], f["P"], float(np.mean(np.diff(d["t"]))))
                 for d, f in zip(data, filtered, strict=True)]
     if not (isinstance(setting, (int, float)) and math.isfinite(setting) and setting > 0):
         raise ValueError(f"pressure_noise must be 'auto', None or a standard deviation > 0 Pa, "
@@ -352,8 +346,8 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     pressure_noise : float, "auto" or None, default "auto"
         Standard deviation [Pa] of the pressure sensor's white noise, whose
         effect on the estimates is added to their covariance (module notes);
-        "auto": estimated from what the filter removes (none without a
-        filter); None: not accounted for.
+        "auto": estimated from the upper half of the spectrum of what the
+        filter removes (none without a filter); None: not accounted for.
     realisations : int, default 100
         Noise realisations for that covariance.
     seed : int, default 0

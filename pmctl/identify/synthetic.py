@@ -155,7 +155,8 @@ def synthetic_static(coeffs, pressures, contractions=None, *, noise=None, seed=0
     return measurement_noise(points, noise, seed) if noise else points
 
 
-def synthetic_record(coeffs, profile, *, M, g=9.81, damping="velocity", noise=None, seed=0):
+def synthetic_record(coeffs, profile, *, M, g=9.81, damping="velocity", noise=None, seed=0,
+                     rtol=1e-12):
     """A dynamic test: the mass hanging on the muscle, driven by a pressure profile.
 
     Parameters
@@ -176,6 +177,9 @@ def synthetic_record(coeffs, profile, *, M, g=9.81, damping="velocity", noise=No
         Default none.
     seed : int, default 0
         Seed of the noise.
+    rtol : float, default 1e-12
+        Relative tolerance of the simulation (absolute: 1e-2 rtol m); the
+        default makes the record exact to about 1e-11 m, for noise-free checks.
 
     Returns
     -------
@@ -195,7 +199,7 @@ def synthetic_record(coeffs, profile, *, M, g=9.81, damping="velocity", noise=No
     rate = np.gradient(P, t)
     inputs = np.vstack([P, np.zeros_like(P)] + ([rate] if damping == "pressure_rate" else []))
     resp = simulate(plant, T=float(t[-1] - t[0]), dt=float(t[1] - t[0]), x0=[x0, 0.0],
-                    inputs=inputs, rtol=1e-12, atol=1e-14)
+                    inputs=inputs, rtol=rtol, atol=1e-2 * rtol)
     x = np.array(resp.states[0], dtype=float)
     record = {"t": t, "P": P, "x": x}
     noisy = measurement_noise(record, noise, seed) if noise else dict(record)

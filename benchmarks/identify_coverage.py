@@ -1,0 +1,112 @@
+"""Are the identification's 95 % intervals honest? 20 seeded repetitions on three muscles.
+
+Run from the repository root (about an hour on two cores):
+
+    python benchmarks/identify_coverage.py [--reps 20] [--out docs/_static/identify_coverage.md]
+
+For each of the three muscles of ``tests/identify_cases.py`` (0.5, 3 and 10 times Table 1's
+forces; the second with one spring line), with rig-like noise (10 um position, 1 kPa pressure,
+2 N force), every repetition draws fresh noise for:
+
+* a static test at 11 pressures from 100 to 600 kPa, 8 contractions each, fitted by fit_static;
+* two dynamic records of 20 s at 1 kHz, a chirp with mass M and a triangle with 2 M (bandwidth
+  0.2 Hz), fitted jointly with the static points by fit_dynamic(free=all coefficients);
+* a held-out record of random steps with mass M, predicted by the fit's validate().
+
+It reports, per muscle, how many of the repetitions put each true coefficient inside its 95 %
+interval (the worst coefficient), the RMS of (estimate - truth) / standard error (1 for
+intervals that are honest, below 1 for wide ones), and the held-out prediction error. The same
+cases, at a smaller scale, are the tests in tests/test_identify_*.py. Not a timing benchmark:
+it lives here because it is run by hand and its output is quoted in the docs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent.parent / "tests"))
+from identify_cases import MUSCLES, STATIC_KEYS, STATIC_PRESSURES, inside
+
+from pmctl import COEFFICIENT_KEYS
+from pmctl.identify import (
+    RIG_NOISE,
+    excitation_profile,
+    fit_dynamic,
+    fit_static,
+    measurement_noise,
+    synthetic_record,
+    synthetic_static,
+)
+
+
+def study(index, reps):
+    name, coeffs, spring, mass = MUSCLES[index]
+    kw = {"T": 20.0, "dt": 1e-3, "bandwidth": 0.2, "settle": 0.5}
+    band = (100e3, 600e3)
+    truth = [synthetic_record(coeffs, excitation_profile("chirp", band, **kw), M=mass),
+             synthetic_record(coeffs, excitation_profile("triangle", band, **kw), M=2 * mass)]
+    held = synthetic_record(coeffs, excitation_profile("steps", band, seed=5, **kw), M=mass)
+    points = synthetic_static(coeffs, STATIC_PRESSURES)
+    free = [k for k in COEFFICIENT_KEYS if not (spring == "one-range" and k in ("Kn0", "Kn1"))]
+    static_hits, dynamic_hits = dict.fromkeys(STATIC_KEYS, 0), dict.fromkeys(free, 0)
+    z, predictions, seconds, warned = [], [], [], 0
+    for seed in range(reps):
+        start = time.perf_counter()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            static = fit_static(measurement_noise(points, RIG_NOISE, seed=1000 + seed),
+                                spring=spring)
+            records = [measurement_noise(r, RIG_NOISE, seed=10 * seed + i)
+                       for i, r in enumerate(truth)]
+            fit = fit_dynamic(records, M=[mass, 2 * mass], static=static, free=free)
+        seconds.append(time.perf_counter() - start)
+        warned += bool(caught)
+        for key, ok in inside(static, coeffs, STATIC_KEYS).items():
+            static_hits[key] += ok
+        for key, ok in inside(fit, coeffs, free).items():
+            dynamic_hits[key] += ok
+        z.append([(fit.coeffs[k] - coeffs[k]) / fit.stderr[k] for k in free])
+        check = fit.validate(measurement_noise(held, RIG_NOISE, seed=5000 + seed), M=mass)
+        predictions.append(check.rms_error)
+        print(f"{name} seed {seed}: {seconds[-1]:.0f} s, held-out RMS "
+              f"{1e6 * check.rms_error:.1f} um, |z| max {np.max(np.abs(z[-1])):.2f}", flush=True)
+    worst_static = min(static_hits, key=static_hits.get)
+    worst_dynamic = min(dynamic_hits, key=dynamic_hits.get)
+    rms_z = np.sqrt(np.mean(np.square(z), axis=0))
+    return {"muscle": name, "spring": spring, "mass": mass,
+            "static": f"{static_hits[worst_static]}/{reps} ({worst_static})",
+            "dynamic": f"{dynamic_hits[worst_dynamic]}/{reps} ({worst_dynamic})",
+            "rms_z": f"{rms_z.min():.2f}-{rms_z.max():.2f}",
+            "held_out": f"{1e6 * statistics.median(predictions):.1f} / "
+                        f"{1e6 * max(predictions):.1f}",
+            "seconds": f"{statistics.median(seconds):.0f}", "warned": f"{warned}/{reps}"}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reps", type=int, default=20)
+    parser.add_argument("--out", type=Path, default=None, help="Markdown table to write")
+    args = parser.parse_args()
+    rows = [study(i, args.reps) for i in range(len(MUSCLES))]
+    lines = ["| muscle | spring | mass M [kg] | static: worst coefficient inside its 95 % "
+             "interval | joint dynamic fit: worst inside | RMS of error / stderr | held-out "
+             "RMS, median / worst [um] | fit time, median [s] | runs with a warning |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['muscle']} | {r['spring']} | {r['mass']:g} | {r['static']} | "
+              f"{r['dynamic']} | {r['rms_z']} | {r['held_out']} | {r['seconds']} | "
+              f"{r['warned']} |" for r in rows]
+    table = "\n".join(lines) + "\n"
+    print(table)
+    if args.out is not None:
+        args.out.write_text(table)
+
+
+if __name__ == "__main__":
+    main()
