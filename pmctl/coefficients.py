@@ -172,6 +172,12 @@ def resolve_coefficients(coeffs: str | Mapping[str, float]) -> dict[str, float]:
     return out
 
 
+_PARALLEL_SPRINGS = (
+    "spring coefficients Km1 and Kn1 must differ unless the two spring lines are equal (Km0 = "
+    "Kn0 and Km1 = Kn1, a one-range law): two distinct parallel lines never meet at a breakpoint "
+    "pressure P*")
+
+
 def spring_breakpoint(coeffs: Mapping[str, float]) -> float:
     """Pressure P* [Pa] where the two spring lines of Table 1 meet.
 
@@ -203,14 +209,16 @@ def spring_breakpoint(coeffs: Mapping[str, float]) -> float:
     """
     slope_gap = coeffs["Kn1"] - coeffs["Km1"]
     offset_gap = coeffs["Km0"] - coeffs["Kn0"]
+    if isinstance(slope_gap, float):     # one system, at every right-hand side: stay in floats
+        if slope_gap != 0.0:
+            return offset_gap / slope_gap
+        if offset_gap == 0.0:
+            return math.inf
+        raise ValueError(_PARALLEL_SPRINGS)
     parallel = slope_gap == 0.0
     one_range = parallel & (offset_gap == 0.0)
     if any_true(parallel & ~one_range):
-        raise ValueError(
-            "spring coefficients Km1 and Kn1 must differ unless the two spring lines are "
-            "equal (Km0 = Kn0 and Km1 = Kn1, a one-range law): two distinct parallel lines "
-            "never meet at a breakpoint pressure P*"
-        )
+        raise ValueError(_PARALLEL_SPRINGS)
     if np.ndim(slope_gap) == 0:
         return math.inf if one_range else offset_gap / slope_gap
     return np.where(one_range, np.inf, offset_gap / np.where(parallel, 1.0, slope_gap))
