@@ -29,10 +29,16 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ._block import check_params
+from ._checks import check_choice
 from .engine import CompiledLoop
+from .sampled_fast import simulate_sampled_fast
 from .simulate import SimulationError, _positive, rest_state
 
-__all__ = ["PositionSensor", "position_sensor", "simulate_sampled"]
+__all__ = ["SAMPLED_ENGINES", "PositionSensor", "position_sensor", "simulate_sampled"]
+
+#: Engines of :func:`simulate_sampled`: only the continuous blocks between samples, or
+#: today's whole-loop evaluation (the reference the tests compare with).
+SAMPLED_ENGINES = ("fast", "reference")
 
 
 @dataclass
@@ -137,7 +143,7 @@ def _digital_blocks(sys, digital):
 
 
 def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None, params=None,
-                     method="LSODA", rtol=1e-10, atol=1e-12):
+                     method="LSODA", rtol=1e-10, atol=1e-12, engine="fast"):
     """Simulate a loop with its controller and observer sampled every ``Ts`` (zero-order hold).
 
     Parameters
@@ -163,6 +169,12 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
         ``solve_ivp`` method for the continuous blocks between samples.
     rtol, atol : float, default 1e-10, 1e-12
         Its tolerances.
+    engine : {"fast", "reference"}, default "fast"
+        ``"fast"`` evaluates only the continuous blocks between samples and
+        runs LSODA in one compiled call per interval
+        (:func:`pmctl.sampled_fast.simulate_sampled_fast`); ``"reference"``
+        evaluates the whole loop and steps ``solve_ivp`` from Python. Both
+        give the same samples.
 
     Returns
     -------
@@ -183,6 +195,9 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
     >>> resp.time.size
     101
     """
+    if check_choice("engine", engine, SAMPLED_ENGINES) == "fast":
+        return simulate_sampled_fast(sys, T, Ts=Ts, digital=digital, sensor=sensor, x0=x0,
+                                     params=params, method=method, rtol=rtol, atol=atol)
     T = _positive("end time T", T, "s")
     Ts = _positive("sample period Ts", Ts, "s")
     check_params(sys, params)

@@ -1,0 +1,274 @@
+"""The fast engine of :func:`~pmctl.sampled.simulate_sampled`: only the continuous blocks move.
+
+Today's sampled-data simulation (``engine="reference"``) evaluates the whole
+loop at every right-hand side between two samples, observer and controller
+included, and throws their derivatives away; ``solve_ivp`` then takes every
+solver step from Python. Both cost far more than the physics: between samples
+the digital blocks hold their outputs and their states do not move, so only
+the *continuous part* changes, the blocks with states that are not digital
+(plant, valve, LuGre friction) and the static blocks that feed them (friction,
+a time-varying load).
+
+:class:`ContinuousPart` finds that part once from the loop's connection data
+and evaluates it alone, with the same block functions and the same inputs, in
+the order :class:`~pmctl.engine.CompiledLoop` uses; the held outputs of the
+digital blocks are constants of each interval. :func:`simulate_sampled_fast`
+integrates the intervals with exactly the solver calls of the reference: LSODA
+through one call of the compiled ODEPACK code per interval, which steps as
+``solve_ivp`` does one step at a time (``itask`` 4 with the critical time at the
+next sample is ``itask`` 5 repeated); any other method through ``solve_ivp``
+itself. The digital blocks run at the samples through the reference's own
+code. The samples therefore equal the reference's to the last bit; the tests
+check it. :mod:`pmctl.sampled_batch` uses the same part for many members.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import control as ct
+import numpy as np
+from scipy.integrate import ODEintWarning, odeint, solve_ivp
+
+from .engine import CompiledLoop
+from .simulate import SimulationError, _positive, rest_state
+
+__all__ = ["ContinuousPart", "simulate_sampled_fast"]
+
+
+class ContinuousPart:
+    r"""The blocks of a sampled loop that move between samples, evaluated on their own.
+
+    Parameters
+    ----------
+    loop : pmctl.engine.CompiledLoop
+        The compiled loop.
+    digital : list of str
+        Names of the blocks run at the samples (their outputs are held).
+
+    Attributes
+    ----------
+    steps : list
+        The blocks evaluated between samples, in evaluation order: every
+        non-digital block with states and every block that feeds one, except
+        the digital blocks.
+    stateful : list
+        The non-digital blocks with states.
+    states : numpy.ndarray of bool
+        Which entries of the loop's state vector are continuous (the others
+        are digital and constant between samples).
+
+    Notes
+    -----
+    Between samples t_k <= t < t_k+1 the loop's state obeys
+
+    .. math::
+
+        \dot x_c = f_c(t, x_c, y_d(t_k)), \qquad \dot x_d = 0
+
+    with x_c the continuous states, x_d the digital ones and y_d(t_k) the
+    held outputs of the digital blocks.
+
+    Examples
+    --------
+    >>> from pmctl import closed_loop
+    >>> from pmctl.engine import CompiledLoop
+    >>> from pmctl.sampled_fast import ContinuousPart
+    >>> part = ContinuousPart(CompiledLoop(closed_loop("pbcndo")), ["pbc", "ndo"])
+    >>> [step.block.name for step in part.steps], part.states.tolist()
+    (['plant', 'friction'], [True, True, False])
+    """
+
+    def __init__(self, loop, digital):
+        self.loop = loop
+        blocks = loop.sys.syslist
+        index = {id(b): k for k, b in enumerate(blocks)}
+        digital_ids = {index[id(b)] for b in blocks if b.name in set(digital)}
+        needed = {k for k, b in enumerate(blocks) if b.nstates and k not in digital_ids}
+        frontier = list(needed)
+        while frontier:                      # every block feeding a needed one, up to the
+            for src in loop._feeds[frontier.pop()]:        # held outputs of digital blocks
+                if src not in needed and src not in digital_ids:
+                    needed.add(src)
+                    frontier.append(src)
+        self.steps = [s for s in loop._order if index[id(s.block)] in needed]
+        self.stateful = [s for s in self.steps if s.block.nstates]
+        self.digital = [s for s in loop._order if index[id(s.block)] in digital_ids]
+        self.states = np.zeros(loop.nstates, bool)
+        for step in self.stateful:
+            self.states[step.states] = True
+        self._u_ext = np.zeros(loop.sys.ninputs)
+
+    def hold(self, held, members=None):
+        """The output vector with the digital blocks' held outputs filled in.
+
+        Parameters
+        ----------
+        held : dict
+            ``{id(step): outputs}`` of the digital blocks, as returned by the
+            sample pass; outputs of shape (noutputs,) or (noutputs, N).
+        members : int, optional
+            Number of members for a batch; default one system.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (nout + 1,) or (nout + 1, N); the last row stays zero (the
+            value of an input wired to nothing).
+        """
+        shape = (self.loop._nout + 1,) if members is None else (self.loop._nout + 1, members)
+        y = np.zeros(shape)
+        for step in self.digital:
+            y[step.outputs] = held[id(step)]
+        return y
+
+    def derivative(self, t, x, y, u_ext=None):
+        """dx/dt of the whole state vector, zero for the digital states.
+
+        Parameters
+        ----------
+        t : float or array
+            Time [s] (an array of N times for a batch).
+        x : array
+            Loop state, shape (nstates,) or (nstates, N).
+        y : array
+            Output vector from :meth:`hold`; the continuous blocks' entries are
+            overwritten.
+        u_ext : array, optional
+            External inputs of the loop; default zero.
+
+        Returns
+        -------
+        numpy.ndarray
+            The shape of ``x``.
+        """
+        u_ext = self._u_ext if u_ext is None else u_ext
+        batch = x.ndim > 1
+        for step in self.steps:
+            block = step.block
+            value = (block.outfcn(t, x[step.states], step.gather(y, u_ext), block._current_params)
+                     if block.outfcn is not None else x[step.states][:block.noutputs])
+            if batch:
+                value = np.asarray(value).reshape(block.noutputs, -1)
+            y[step.outputs] = value
+        dx = np.zeros(x.shape)
+        for step in self.stateful:
+            block = step.block
+            dx[step.states] = block.updfcn(t, x[step.states], step.gather(y, u_ext),
+                                           block._current_params)
+        return dx
+
+
+def _lsoda(rhs, x, t0, t1, rtol, atol):
+    """One interval with LSODA: the steps of ``solve_ivp(method="LSODA")``, in one call."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ODEintWarning)     # reported below as an error
+        out, info = odeint(rhs, x, [t0, t1], rtol=rtol, atol=atol, tcrit=[t1], tfirst=True,
+                           mxstep=2**31 - 1, full_output=True)
+    return out[-1], info["message"] == "Integration successful.", info["message"]
+
+
+def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None,
+                          params=None, method="LSODA", rtol=1e-10, atol=1e-12):
+    """:func:`~pmctl.sampled.simulate_sampled` with only the continuous part between samples.
+
+    Parameters
+    ----------
+    sys : control.InterconnectedSystem
+        The loop, without external inputs (or with them held at zero).
+    T : float, default 10.0
+        End time [s].
+    Ts : float, default 0.01
+        Sample period [s].
+    digital : list of str, optional
+        Blocks run at the samples; default those with the role controller or
+        observer.
+    sensor : pmctl.sampled.PositionSensor, optional
+        What the digital blocks read as ``x`` and ``v``.
+    x0 : array, optional
+        Initial state; default :func:`~pmctl.rest_state`.
+    params : mapping, optional
+        Parameter overrides keyed like ``sys.params``.
+    method : str, default "LSODA"
+        ``solve_ivp`` method between samples; LSODA runs each interval in one
+        call of the compiled solver, with the steps ``solve_ivp`` would take.
+    rtol, atol : float, default 1e-10, 1e-12
+        Its tolerances.
+
+    Returns
+    -------
+    control.TimeResponseData
+        As :func:`~pmctl.sampled.simulate_sampled`, equal to its reference
+        engine's.
+
+    Raises
+    ------
+    pmctl.simulate.SimulationError
+        The integration between two samples failed or went non-finite.
+
+    Notes
+    -----
+    The digital blocks run as in the reference: at t_k their outputs are
+    computed and held, and their states advance by z_k+1 = z_k + Ts f(z_k, u_k).
+    Between samples only the continuous part is evaluated (see
+    :class:`ContinuousPart`).
+
+    Examples
+    --------
+    >>> from pmctl import closed_loop
+    >>> from pmctl.sampled_fast import simulate_sampled_fast
+    >>> simulate_sampled_fast(closed_loop("pbcndo"), T=0.5).time.size
+    51
+    """
+    from ._block import check_params  # noqa: PLC0415 - the reference's own helpers
+    from .sampled import _digital_blocks, _plant_x_index, _sample  # noqa: PLC0415
+
+    T = _positive("end time T", T, "s")
+    Ts = _positive("sample period Ts", Ts, "s")
+    check_params(sys, params)
+    loop = CompiledLoop(sys)
+    sys = loop.sys
+    part = ContinuousPart(loop, _digital_blocks(sys, digital))
+    x = rest_state(sys, params) if x0 is None else np.array(x0, dtype=float).reshape(-1)
+    loop.bind(params)
+    if sensor is not None:
+        sensor.reset()
+    u_ext = np.zeros(sys.ninputs)
+    n_samples = math.ceil(T / Ts - 1e-9) + 1
+    times = Ts * np.arange(n_samples)
+    outputs = np.zeros((sys.noutputs, n_samples))
+    states = np.zeros((sys.nstates, n_samples))
+    plant_x = _plant_x_index(loop)
+    for k, t in enumerate(times):
+        measured = None
+        if sensor is not None and plant_x is not None:
+            measured = sensor.measure(float(x[plant_x]), Ts)
+        held, u_all, y_all = _sample(loop, t, x, u_ext, part.digital, measured)
+        outputs[:, k] = sys.output_map @ np.concatenate([y_all[:-1], u_all])
+        states[:, k] = x
+        if k == n_samples - 1:
+            break
+        for step in part.digital:            # forward Euler on the digital states
+            if step.block.nstates:
+                x[step.states] = x[step.states] + Ts * np.asarray(step.block.updfcn(
+                    t, x[step.states], u_all[step.inputs], step.block._current_params))
+        y = part.hold(held)
+
+        def rhs(tt, xx, y=y):
+            return part.derivative(tt, xx, y)
+
+        if method == "LSODA":
+            x_next, ok, message = _lsoda(rhs, x, t, times[k + 1], rtol, atol)
+        else:
+            soln = solve_ivp(rhs, (t, times[k + 1]), x, method=method, rtol=rtol, atol=atol)
+            x_next, ok, message = soln.y[:, -1], soln.success, soln.message
+        if not ok or not np.all(np.isfinite(x_next)):
+            raise SimulationError(f"simulation of {sys.name!r} between samples at "
+                                  f"t = {t:.4g} s failed: {message}")
+        x = np.array(x_next, dtype=float)
+    return ct.TimeResponseData(
+        times, outputs, states, np.zeros((sys.ninputs, n_samples)), params=params,
+        issiso=sys.issiso(), output_labels=sys.output_labels, input_labels=sys.input_labels,
+        state_labels=sys.state_labels, sysname=sys.name,
+        title=f"Sampled-data response for {sys.name} (Ts = {Ts:g} s)")
