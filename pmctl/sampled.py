@@ -31,10 +31,12 @@ from scipy.integrate import solve_ivp
 from ._block import check_params
 from ._checks import check_choice
 from .engine import CompiledLoop
+from .sampled_batch import simulate_sampled_batch
 from .sampled_fast import simulate_sampled_fast
 from .simulate import SimulationError, _positive, rest_state
 
-__all__ = ["SAMPLED_ENGINES", "PositionSensor", "position_sensor", "simulate_sampled"]
+__all__ = ["SAMPLED_ENGINES", "PositionSensor", "position_sensor", "simulate_sampled",
+           "simulate_sampled_batch"]
 
 #: Engines of :func:`simulate_sampled`: only the continuous blocks between samples, or
 #: today's whole-loop evaluation (the reference the tests compare with).
