@@ -216,6 +216,8 @@ def spring_breakpoint(coeffs: Mapping[str, float]) -> float:
             return math.inf
         raise ValueError(_PARALLEL_SPRINGS)
     parallel = slope_gap == 0.0
+    if not any_true(parallel):           # a batch of two-range laws, the usual case
+        return offset_gap / slope_gap
     one_range = parallel & (offset_gap == 0.0)
     if any_true(parallel & ~one_range):
         raise ValueError(_PARALLEL_SPRINGS)
