@@ -27,6 +27,7 @@ import scipy
 from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).parent))
+import sampled
 from flat_rhs import make_rhs
 
 from pmctl import paper_loop, signal, simulate
@@ -47,6 +48,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--n", type=int, default=1000, help="members of the batch")
+    parser.add_argument("--skip-sampled", action="store_true",
+                        help="leave out the sampled-data paths (benchmarks/sampled.py)")
     args = parser.parse_args()
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or '?'}; "
@@ -97,6 +100,9 @@ def main():
           f"N = {args.n} in {t_pool:.2f} s)")
     print(f"max |x_fast - x_plain| = {dx_plain:.2e} m, |x_fast - x_flat| = {dx_flat:.2e} m, "
           f"|x_batch - x_single| = {dx_batch:.2e} m (members {list(checks)})")
+    if not args.skip_sampled:
+        for c2 in (600.0, 300.0):
+            sampled.report(sampled.measure(max(1, args.repeat // 2), args.n, c2))
 
 
 if __name__ == "__main__":

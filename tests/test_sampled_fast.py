@@ -164,8 +164,8 @@ def _batch_vs_reference(name, T, members, engine="reference"):
 
     Every member is compared with the reference run at rtol 1e-12, atol 1e-14, whose own
     error is negligible (at its default rtol 1e-10 the reference itself lies up to 1.4e-9 m
-    from it behind the valve with M = 3.2 kg); the member with the default parameters also
-    with the reference at its defaults.
+    from it behind the valve with M = 3.2 kg); the first member, which has the loop's own
+    parameters, also with the reference at its defaults.
     """
     loop, sensor = _setup(name)
     seeds = None if sensor is None else np.arange(len(members)) + 10
@@ -175,7 +175,7 @@ def _batch_vs_reference(name, T, members, engine="reference"):
     for i, params in enumerate(members):
         if sensor is not None:
             sensor = position_sensor(sensor.resolution, sensor.noise, seed=int(seeds[i]))
-        runs = [{"rtol": 1e-12, "atol": 1e-14}] + ([{}] if not params else [])
+        runs = [{"rtol": 1e-12, "atol": 1e-14}] + ([{}] if i == 0 else [])
         for tolerances in runs:
             ref = simulate_sampled(loop, T=T, params=params, sensor=sensor, engine=engine,
                                    **tolerances)
@@ -186,7 +186,7 @@ def _batch_vs_reference(name, T, members, engine="reference"):
 
 @pytest.mark.parametrize("name", LOOPS)
 def test_batch_members_match_their_reference_runs(name):
-    members = [{}, {"plant.M": 3.2}]
+    members = [{"plant.M": 3.0}, {"plant.M": 3.2}]
     assert _batch_vs_reference(name, 0.5, members) <= BOUND
 
 
@@ -194,12 +194,13 @@ def test_batch_members_match_their_reference_runs(name):
 @pytest.mark.parametrize(("name", "T"), [("pbcndo", 10.0), ("pbc", 10.0), ("valve", 10.0),
                                          ("sensor", 10.0), ("pid", 3.0)])
 def test_batch_over_the_whole_run(name, T):
-    # the sampled PID at Ts = 10 ms grows into a limit cycle after about 3.4 s in which the
-    # reference itself moves by 2.5e-4 m between rtol 1e-10 and 1e-12: compared up to 3 s.
-    # The reference runs use the fast engine, which gives its samples to the last bit
-    # (test_fast_engine_over_ten_seconds).
+    # the sampled PID at Ts = 10 ms grows into a limit cycle after about 3.4 s (on C2; earlier
+    # on other plants) in which the reference itself moves by 2.5e-4 m between rtol 1e-10 and
+    # 1e-12: compared on C2 up to 3 s. The reference runs use the fast engine, which gives
+    # its samples to the last bit (test_fast_engine_over_ten_seconds).
     plants = draw_plants(1, 0.1, seed=5)
-    members = [{}, {k: v[0] for k, v in plants.items()}]
+    members = [{"plant.M": 3.0}] + ([{k: v[0] for k, v in plants.items()}]
+                                    if name != "pid" else [])
     assert _batch_vs_reference(name, T, members, engine="fast") <= BOUND
 
 
