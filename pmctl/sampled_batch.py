@@ -15,10 +15,12 @@ the step-size control of ``solve_ivp(method="DOP853")``, restarted with its
 initial-step rule after every sample), and a member moves on to its next
 interval as soon as it has finished the current one, so a member that crosses
 the friction's stiff zone at v = 0 takes many short steps without holding up
-the others. Explicit steps suit the job: the held pressure jumps at every
-sample, so each interval starts afresh, and LSODA's cheap steps only pay after
-its history has built up. A member's arithmetic never mixes with another's,
-so its result does not depend on the batch it is in.
+the others. (LSODA, which one run uses, keeps a history per system and cannot
+be stacked; since the held pressure jumps at every sample it restarts at
+every sample anyway, and on the paper's loop both methods need about 200
+evaluations of the continuous part per sample for 1e-9 m.) A member's
+arithmetic never mixes with another's, so its result does not depend on the
+batch it is in.
 """
 
 from __future__ import annotations

@@ -99,6 +99,10 @@ class ContinuousPart:
         for step in self.stateful:
             self.states[step.states] = True
         self._u_ext = np.zeros(loop.sys.ninputs)
+        self._external = any(s.external is not None for s in self.steps)
+        # what derivative() needs of each step, looked up once
+        self._outputs = [(s.block, s.states, s.gather, s.outputs) for s in self.steps]
+        self._updates = [(s.block, s.states, s.gather) for s in self.stateful]
 
     def hold(self, held, members=None):
         """The output vector with the digital blocks' held outputs filled in.
@@ -143,20 +147,17 @@ class ContinuousPart:
         numpy.ndarray
             The shape of ``x``.
         """
-        u_ext = self._u_ext if u_ext is None else u_ext
         batch = x.ndim > 1
-        for step in self.steps:
-            block = step.block
-            value = (block.outfcn(t, x[step.states], step.gather(y, u_ext), block._current_params)
-                     if block.outfcn is not None else x[step.states][:block.noutputs])
-            if batch:
-                value = np.asarray(value).reshape(block.noutputs, -1)
-            y[step.outputs] = value
+        if u_ext is None:
+            u_ext = (np.zeros((self._u_ext.size, x.shape[1])) if batch and self._external
+                     else self._u_ext)
+        for block, states, gather, outputs in self._outputs:
+            value = (block.outfcn(t, x[states], gather(y, u_ext), block._current_params)
+                     if block.outfcn is not None else x[states][:block.noutputs])
+            y[outputs] = np.asarray(value).reshape(block.noutputs, -1) if batch else value
         dx = np.zeros(x.shape)
-        for step in self.stateful:
-            block = step.block
-            dx[step.states] = block.updfcn(t, x[step.states], step.gather(y, u_ext),
-                                           block._current_params)
+        for block, states, gather in self._updates:
+            dx[states] = block.updfcn(t, x[states], gather(y, u_ext), block._current_params)
         return dx
 
 
