@@ -216,6 +216,9 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
     loop = CompiledLoop(sys)
     part = ContinuousPart(loop, _digital_blocks(loop.sys, digital))
     X = rest_state(sys, varied) if x0 is None else np.array(x0, dtype=float)
+    if X.shape not in ((sys.nstates,), (sys.nstates, n)) or not np.all(np.isfinite(X)):
+        raise ValueError(f"x0 must be finite with shape ({sys.nstates},) or ({sys.nstates}, {n}) "
+                         f"({sys.state_labels}), got shape {X.shape}")
     X = np.broadcast_to(X.reshape(sys.nstates, -1), (sys.nstates, n)).copy()
     n_samples = math.ceil(T / Ts - 1e-9) + 1
     run = _Run(loop, part, varied, n, Ts * np.arange(n_samples), Ts,
@@ -265,6 +268,8 @@ class _Run:
         """The derivative at the start of an interval, and ``solve_ivp``'s initial step."""
         f0 = self.part.derivative(t, X, Y)
         r = self.rows
+        if not r.size:                               # nothing moves between samples
+            return f0, end - t
         scale = self.atol + np.abs(X[r]) * self.rtol
         d0, d1 = _rms(X[r] / scale), _rms(f0[r] / scale)
         h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.where(d1 > 0, d1, 1.0))
@@ -350,6 +355,8 @@ class _Run:
     def _error(self, K, h, X, X_new):
         """DOP853's error norm per member, over the continuous states."""
         r = self.rows
+        if not r.size:
+            return np.zeros(h.shape)
         scale = self.atol + np.maximum(np.abs(X[r]), np.abs(X_new[r])) * self.rtol
         e5 = _mean_square(_combine(_E5, K)[r] / scale)
         e3 = _mean_square(_combine(_E3, K)[r] / scale)

@@ -157,6 +157,22 @@ def test_batch_digital_state_advances_by_forward_euler():
             x, i = d.A @ x + d.B[:, 0] * (kp * err + ki[m] * i), i + Ts * err
 
 
+def test_batch_with_every_block_digital_is_forward_euler():
+    # nothing moves between samples: the plant's state too advances by forward Euler
+    Ts, gains = 0.05, np.array([1.0, 3.0])
+    ctrl = ct.nlsys(None, lambda t, x, u, p: np.array([p["k"] * (u[0] - u[1])]),
+                    inputs=["r", "y"], outputs=["u"], params={"k": 1.0}, name="ctrl")
+    batch = simulate_sampled_batch(_linear_loop(ctrl), {"k": gains}, T=1.0, Ts=Ts,
+                                   digital=["ctrl", "lin"], x0=np.zeros(2))
+    for i, k in enumerate(gains):
+        x = np.zeros(2)
+        for kk in range(batch.time.size):
+            assert np.max(np.abs(batch.states[:, i, kk] - x)) < 1e-12
+            x = x + Ts * (A @ x + B[:, 0] * k * (1.0 - (C @ x)[0]))
+    with pytest.raises(ValueError, match=r"x0 must be finite with shape \(2,\) or \(2, 2\)"):
+        simulate_sampled_batch(_linear_loop(ctrl), {"k": gains}, T=0.1, x0=np.zeros(3))
+
+
 # --- the batch against the reference --------------------------------------------------------
 
 def _batch_vs_reference(name, T, members, engine="reference"):
