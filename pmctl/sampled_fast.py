@@ -13,13 +13,13 @@ a time-varying load).
 and evaluates it alone, with the same block functions and the same inputs, in
 the order :class:`~pmctl.engine.CompiledLoop` uses; the held outputs of the
 digital blocks are constants of each interval. :func:`simulate_sampled_fast`
-integrates the intervals with exactly the solver calls of the reference: LSODA
-through one call of the compiled ODEPACK code per interval, which steps as
-``solve_ivp`` does one step at a time (``itask`` 4 with the critical time at the
-next sample is ``itask`` 5 repeated); any other method through ``solve_ivp``
-itself. The digital blocks run at the samples through the reference's own
-code. The samples therefore equal the reference's to the last bit; the tests
-check it. :mod:`pmctl.sampled_batch` uses the same part for many members.
+integrates the intervals with the reference's solver steps: LSODA through one
+call of the compiled ODEPACK code per interval (``scipy.integrate.odeint`` with
+the next sample as critical time), which takes the steps ``solve_ivp`` takes
+from Python one at a time; any other method through ``solve_ivp`` itself. The
+digital blocks run at the samples through the reference's own code. The
+samples therefore equal the reference's to the last bit; the tests check it.
+:mod:`pmctl.sampled_batch` uses the same part for many members.
 """
 
 from __future__ import annotations
