@@ -214,6 +214,12 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
     varied, n = _member_params(sys, params)
     check_params(sys, varied)
     loop = CompiledLoop(sys)
+    scalar = [b.name for b in loop.sys.syslist
+              if not getattr(getattr(b, "pmctl_block", None), "elementwise", True)]
+    if scalar:
+        raise ValueError(f"simulate_sampled_batch evaluates blocks on arrays of members at their "
+                         f"own times; block {scalar[0]!r} wraps a user function of one time "
+                         "(use simulate_sampled for each member)")
     part = ContinuousPart(loop, _digital_blocks(loop.sys, digital))
     X = rest_state(sys, varied) if x0 is None else np.array(x0, dtype=float)
     if X.shape not in ((sys.nstates,), (sys.nstates, n)) or not np.all(np.isfinite(X)):

@@ -271,3 +271,6 @@ def test_batch_arguments_are_checked():
         simulate_sampled_batch(loop, {"plant.M": [3.0]}, T=0.1, digital=["pump"])
     with pytest.raises(ValueError, match=r"plant\.M \(mass M\)"):
         simulate_sampled_batch(loop, {"plant.M": [3.0, -1.0]}, T=0.1)
+    held = closed_loop("pbc", reference=reference(lambda t: (0.025, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="block 'reference' wraps a user function of one time"):
+        simulate_sampled_batch(held, {"plant.M": [3.0]}, T=0.1)
