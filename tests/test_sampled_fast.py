@@ -210,10 +210,11 @@ def test_batch_members_match_their_reference_runs(name):
 @pytest.mark.parametrize(("name", "T"), [("pbcndo", 10.0), ("pbc", 10.0), ("valve", 10.0),
                                          ("sensor", 10.0), ("pid", 3.0)])
 def test_batch_over_the_whole_run(name, T):
-    # the sampled PID at Ts = 10 ms grows into a limit cycle after about 3.4 s (on C2; earlier
-    # on other plants) in which the reference itself moves by 2.5e-4 m between rtol 1e-10 and
-    # 1e-12: compared on C2 up to 3 s. The reference runs use the fast engine, which gives
-    # its samples to the last bit (test_fast_engine_over_ten_seconds).
+    # the sampled PID at Ts = 10 ms chatters between the pressure limits (0 and 600 kPa) on the
+    # lower half of every reference period from about 3.4 s on C2 (earlier on other plants),
+    # where the reference itself moves by 2.5e-4 m between rtol 1e-10 and 1e-12: compared on
+    # C2 up to 3 s. The reference runs use the fast engine, which gives its samples to the
+    # last bit (test_fast_engine_over_ten_seconds).
     plants = draw_plants(1, 0.1, seed=5)
     members = [{"plant.M": 3.0}] + ([{k: v[0] for k, v in plants.items()}]
                                     if name != "pid" else [])
