@@ -170,6 +170,12 @@ def resolve_coefficients(coeffs: str | Mapping[str, float]) -> dict[str, float]:
     return out
 
 
+_PARALLEL_SPRINGS = (
+    "spring coefficients Km1 and Kn1 must differ unless the two spring lines are equal (Km0 = "
+    "Kn0 and Km1 = Kn1, a one-range law): two distinct parallel lines never meet at a breakpoint "
+    "pressure P*")
+
+
 def spring_breakpoint(coeffs: Mapping[str, float]) -> float:
     """Pressure P* [Pa] where the two spring lines of Table 1 meet.
 
@@ -201,20 +207,16 @@ def spring_breakpoint(coeffs: Mapping[str, float]) -> float:
     """
     slope_gap = coeffs["Kn1"] - coeffs["Km1"]
     offset_gap = coeffs["Km0"] - coeffs["Kn0"]
-    if np.ndim(slope_gap) == 0:
+    if isinstance(slope_gap, float) or np.ndim(slope_gap) == 0:   # one system: stay in floats
         if slope_gap != 0.0:
             return offset_gap / slope_gap
         if offset_gap == 0.0:
             return math.inf
-        raise ValueError(_PARALLEL)
+        raise ValueError(_PARALLEL_SPRINGS)
     parallel = slope_gap == 0.0
     if not parallel.any():                      # the usual case, kept cheap for batch runs
         return offset_gap / slope_gap
     if np.any(parallel & (offset_gap != 0.0)):
-        raise ValueError(_PARALLEL)
+        raise ValueError(_PARALLEL_SPRINGS)
     return np.where(parallel, np.inf, offset_gap / np.where(parallel, 1.0, slope_gap))
 
-
-_PARALLEL = ("spring coefficients Km1 and Kn1 must differ unless the two spring lines are "
-             "equal (Km0 = Kn0 and Km1 = Kn1, a one-range law): two distinct parallel lines "
-             "never meet at a breakpoint pressure P*")
