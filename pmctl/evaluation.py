@@ -6,15 +6,15 @@ what the bandwidth cap of :func:`~pmctl.tuning.tune` looks at.
 
 Runs: an ideal rig with one plant is one :func:`~pmctl.simulate` run; with
 several plants one stacked :func:`~pmctl.batch.simulate_batch` run (members
-within about 4e-7 m of their single runs). A sampled rig runs
-:func:`~pmctl.sampled.simulate_sampled` once per plant
-(:func:`run_sampled_members`), each plant with its own sensor seed
-``sensor_seed + i``.
+within about 4e-7 m of their single runs). A sampled rig runs all plants as
+one :func:`~pmctl.sampled.simulate_sampled_batch` (:func:`run_sampled_members`),
+each plant with its own sensor seed ``sensor_seed + i``: every plant within
+1e-9 m of its own :func:`~pmctl.sampled.simulate_sampled` run at every sample.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control as ct
 import numpy as np
@@ -24,7 +24,7 @@ from .loops import CONTROLLERS, closed_loop, controller_blocks
 from .metrics import metric_arrays, window
 from .plant import muscle_plant
 from .reference import reference as reference_block
-from .sampled import position_sensor, simulate_sampled
+from .sampled import position_sensor, simulate_sampled_batch
 from .scoring import Objective, as_objective, as_plants, as_rig
 from .simulate import rest_state, signal, simulate
 from .valve import pressure_valve
@@ -159,10 +159,14 @@ def _continuous(loop, params, members, T, isolate):
     return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
 
 
-def run_sampled_members(loop, params, members, rig, T):
-    """Run every plant on a sampled rig, one :func:`~pmctl.sampled.simulate_sampled` run each.
+def run_sampled_members(loop, params, members, rig, T, *, isolate=True):
+    """Run every plant on a sampled rig, all in one :func:`~pmctl.sampled.simulate_sampled_batch`.
 
-    The one place that runs sampled plants, so that a sampled batch can replace the loop.
+    The one place that runs sampled plants. Plant i reads the sensor noise of
+    seed ``rig.sensor_seed + i``, so it is the plant's own
+    :func:`~pmctl.sampled.simulate_sampled` run with
+    ``position_sensor(..., seed=rig.sensor_seed + i)`` (within 1e-9 m at every
+    sample), whatever the other plants of the batch are.
 
     Parameters
     ----------
@@ -176,6 +180,9 @@ def run_sampled_members(loop, params, members, rig, T):
         A sampled rig (``Ts`` given).
     T : float
         Simulated time [s].
+    isolate : bool, default True
+        When a block raises for one plant (which stops a batch), rerun the
+        plants one by one so that only that plant fails; False: every plant fails.
 
     Returns
     -------
@@ -188,19 +195,24 @@ def run_sampled_members(loop, params, members, rig, T):
         None for a plant that ran, else why it failed.
     """
     n = len(next(iter(members.values())))
-    runs = []
-    for i in range(n):
-        sensor = (position_sensor(rig.resolution, rig.noise, rig.velocity_tau,
-                                  seed=rig.sensor_seed + i) if rig.resolution or rig.noise
-                  else None)
-        try:
-            resp = simulate_sampled(loop, T=T, Ts=rig.Ts, sensor=sensor, params={
-                **params, **{k: float(v[i]) for k, v in members.items()}})
-        except (ValueError, ArithmeticError) as exc:
-            runs.append((None, None, None, _first_line(exc)))
-            continue
-        runs.append((resp.time, signal(resp, "e"), signal(resp, "P"), None))
-    return _stack(runs)
+    sensor = (position_sensor(rig.resolution, rig.noise, rig.velocity_tau, seed=rig.sensor_seed)
+              if rig.resolution or rig.noise else None)
+    seeds = rig.sensor_seed + np.arange(n)
+    try:
+        batch = simulate_sampled_batch(loop, {**params, **members}, T=T, Ts=rig.Ts,
+                                       sensor=sensor, seeds=seeds)
+    except (ValueError, ArithmeticError) as exc:
+        if not isolate or n == 1:
+            return None, None, None, [_first_line(exc)] * n
+        runs = []
+        for i in range(n):
+            shifted = replace(rig, sensor_seed=rig.sensor_seed + i)
+            t, e, P, failures = run_sampled_members(loop, params, _member(members, i), shifted,
+                                                    T, isolate=False)
+            runs.append((t, None if e is None else e[0], None if P is None else P[0],
+                         failures[0]))
+        return _stack(runs)
+    return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
 
 
 def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, isolate=True):
@@ -242,7 +254,8 @@ def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, iso
     params = {**_limits(loop, rig), **params}
     members = plants.members()
     if rig.sampled:
-        t, e, P, failures = run_sampled_members(loop, params, members, rig, objective.T)
+        t, e, P, failures = run_sampled_members(loop, params, members, rig, objective.T,
+                                                isolate=isolate)
     else:
         t, e, P, failures = _continuous(loop, params, members, objective.T, isolate)
     n = plants.n

@@ -14,9 +14,10 @@ from pmctl import (
     muscle_plant,
     pid_controller,
     rest_state,
+    signal,
     simulate,
 )
-from pmctl.evaluation import evaluate, loop_poles, rig_loop
+from pmctl.evaluation import evaluate, loop_poles, rig_loop, run_sampled_members
 from pmctl.sampled import position_sensor, simulate_sampled
 from pmctl.scoring import Constraints, PlantSet, Rig
 from pmctl.tuning import HAND_TUNED_PID, pid_poles, tune, tune_pid
@@ -90,21 +91,44 @@ def test_weighted_objective_adds_the_rms_pressure_rate():
 
 
 def test_realistic_rig_scores_each_plant_on_its_own_sampled_run():
+    """One sampled batch for all plants; plant i is its own run with sensor seed 7 + i."""
     rig = Rig(valve_tau=0.03, Ts=0.01, resolution=1e-5, noise=30e-6, sensor_seed=7)
     plants = PlantSet(n=2, seed=3)
     result = tune("smc", {"smc.switching_gain": (5.0, 100.0)}, rig=rig, plants=plants,
                   objective={"T": 0.3}, constraints={"max_pole": 200.0}, popsize=5, maxiter=1)
     assert result.feasible
     assert result.plant_scores.score.shape == (2,)
-    # the same numbers from the building blocks, plant by plant
+    # the same numbers from the building blocks, plant by plant (the batch's members are
+    # within 1e-9 m of the one-run engine at every sample)
     loop = rig_loop("smc", rig, plants)
     members = plants.members()
+    t, e, _, failures = run_sampled_members(loop, result.params, members, rig, 0.3)
+    assert failures == [None, None]
     for i in range(2):
         params = {**{k: float(v[i]) for k, v in members.items()}, **result.params}
         resp = simulate_sampled(loop, T=0.3, Ts=0.01, params=params,
                                 sensor=position_sensor(1e-5, 30e-6, seed=7 + i))
-        assert result.plant_scores.error[i] == metrics(resp)["rms_error"]
+        assert t == pytest.approx(resp.time, abs=1e-15)
+        assert e[i] == pytest.approx(signal(resp, "e"), rel=0, abs=1e-9)
+        assert result.plant_scores.error[i] == pytest.approx(metrics(resp)["rms_error"], rel=0,
+                                                             abs=1e-9)
     assert result.score == pytest.approx(np.mean(result.plant_scores.score), rel=1e-15)
+
+
+def test_a_sampled_plant_whose_controller_raises_fails_alone():
+    rig = Rig(Ts=0.01)
+    plants = PlantSet(n=3, uncertainty=0.0, coulomb=0.0)
+    members = plants.members()
+    members["plant.F0"][1] = 3000.0        # pulls the mass to where the law's H1 <= 0
+    object.__setattr__(plants, "_members", members)
+    loop = rig_loop("pbc", rig, plants)
+    alone = evaluate(loop, {}, rig=rig, plants=plants, objective={"T": 1.0})
+    assert [f is None for f in alone.failures] == [True, False, True]
+    assert "H1" in alone.failures[1]
+    # the exact nominal model without friction: the sampled law errs only by its hold
+    assert np.isfinite(alone.score[[0, 2]]).all()
+    together = evaluate(loop, {}, rig=rig, plants=plants, objective={"T": 1.0}, isolate=False)
+    assert np.isnan(together.score).all()
 
 
 def test_plant_set_draws_every_coefficient_and_statistics():
