@@ -23,7 +23,8 @@ __all__ = ["COMMAND_MODULES", "main"]
 #: Modules that add a command: each has ``register(commands)``, which adds its parser to
 #: the ``commands`` sub-parsers with ``set_defaults(run=function)``; ``function(args)``
 #: returns the exit code. They import their heavy dependencies only when run.
-COMMAND_MODULES: tuple = ("pmctl.identify.cli", "pmctl.codegen.cli", "pmctl.app.cli")
+COMMAND_MODULES: tuple = ("pmctl.identify.cli", "pmctl.codegen.cli", "pmctl.app.cli",
+                          "pmctl.comparison.cli")
 
 
 def _plot(resp, path, title):
@@ -64,7 +65,8 @@ def _parser():
     figs.add_argument("--format", choices=("png", "pdf", "svg"), default="png")
     figs.add_argument("--only", metavar="LIST", type=_figure_list,
                       help="comma-separated figure numbers, e.g. 5,8 (default: the paper's 2-10; "
-                      "11-14 are the valve, sampling, sensor and friction-model studies)")
+                      "11-14 are the valve, sampling, sensor and friction-model studies, "
+                      "15-17 the fair comparison of tuned controllers)")
     figs.add_argument("--t-end", type=float, default=10.0, help="simulated time [s]")
     mc = commands.add_parser("montecarlo", help="tracking error over uncertain plants")
     mc.add_argument("--n", type=int, default=1000, help="number of plants (default 1000)")

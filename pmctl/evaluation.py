@@ -29,7 +29,8 @@ from .scoring import Objective, as_objective, as_plants, as_rig
 from .simulate import rest_state, signal, simulate
 from .valve import pressure_valve
 
-__all__ = ["X_OP", "PlantScores", "evaluate", "loop_poles", "rig_loop", "run_sampled_members"]
+__all__ = ["X_OP", "PlantScores", "evaluate", "loop_poles", "rig_loop", "run_plants",
+           "run_sampled_members"]
 
 #: Operating point of the linearisation [m]: the centre of eq. 54.
 X_OP = 0.023
@@ -215,6 +216,50 @@ def run_sampled_members(loop, params, members, rig, T, *, isolate=True):
     return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
 
 
+def run_plants(loop, params, *, rig="ideal", plants="nominal", T=10.0, isolate=True):
+    """Error and pressure of every plant of a set on a rig: the runs :func:`evaluate` scores.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        The loop, from :func:`rig_loop` with the same ``rig`` and ``plants``.
+    params : mapping
+        Overrides shared by all plants; the rig's pressure limits are added.
+    rig : str, mapping or pmctl.scoring.Rig, default "ideal"
+        Where the loop runs.
+    plants : str, mapping or pmctl.scoring.PlantSet, default "nominal"
+        The plants.
+    T : float, default 10.0
+        Simulated time [s].
+    isolate : bool, default True
+        As for :func:`evaluate`.
+
+    Returns
+    -------
+    t : numpy.ndarray or None
+        Output times [s], shape (nt,) (every 10 ms, or the samples); None if
+        every plant failed.
+    e, P : numpy.ndarray or None
+        Tracking error [m] and muscle pressure [Pa], shape (n, nt), NaN rows
+        for failed plants.
+    failures : list
+        None for a plant that ran, else why it failed.
+
+    Examples
+    --------
+    >>> from pmctl.evaluation import rig_loop, run_plants
+    >>> t, e, P, failures = run_plants(rig_loop("pbcndo"), {}, T=0.5)
+    >>> e.shape, failures
+    ((1, 51), [None])
+    """
+    rig, plants = as_rig(rig), as_plants(plants)
+    params = {**_limits(loop, rig), **params}
+    members = plants.members()
+    if rig.sampled:
+        return run_sampled_members(loop, params, members, rig, T, isolate=isolate)
+    return _continuous(loop, params, members, T, isolate)
+
+
 def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, isolate=True):
     """Score one set of parameter values on every plant of a set.
 
@@ -251,13 +296,8 @@ def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, iso
     """
     rig, plants = as_rig(rig), as_plants(plants)
     objective = Objective() if objective is None else as_objective(objective)
-    params = {**_limits(loop, rig), **params}
-    members = plants.members()
-    if rig.sampled:
-        t, e, P, failures = run_sampled_members(loop, params, members, rig, objective.T,
-                                                isolate=isolate)
-    else:
-        t, e, P, failures = _continuous(loop, params, members, objective.T, isolate)
+    t, e, P, failures = run_plants(loop, params, rig=rig, plants=plants, T=objective.T,
+                                   isolate=isolate)
     n = plants.n
     if t is None:
         nan = np.full(n, np.nan)

@@ -6,14 +6,16 @@ import csv
 from pathlib import Path
 
 from ._progress import progress as progress_bar
+from .comparison.figures import COMPARISON_FIGURES
 from .figures import FIGURES, METRIC_COLUMNS
 from .realism import REALISM_FIGURES
 from .simulate import _positive
 
 __all__ = ["ALL_FIGURES", "metrics_markdown", "write_figures", "write_metrics"]
 
-#: Every figure ``pmctl figures`` can write: the paper's (2-10) and those beyond it (11-14).
-ALL_FIGURES = {**FIGURES, **REALISM_FIGURES}
+#: Every figure ``pmctl figures`` can write: the paper's (2-10), those beyond it (11-14) and
+#: the fair comparison of tuned designs (15-17).
+ALL_FIGURES = {**FIGURES, **REALISM_FIGURES, **COMPARISON_FIGURES}
 
 
 def metrics_markdown(rows):
@@ -81,7 +83,8 @@ def write_figures(folder, *, numbers=None, fmt="png", T=10.0, progress=False):
         Output folder, created if missing.
     numbers : list of int, optional
         Figure numbers: 2-10 are the paper's, 11-14 the valve, sampling, sensor
-        and friction-model studies (about a minute more); default 2-10.
+        and friction-model studies (about a minute more), 15-17 the fair
+        comparison of tuned designs (several minutes); default 2-10.
     fmt : {"png", "pdf", "svg"}, default "png"
         Image format.
     T : float, default 10.0
