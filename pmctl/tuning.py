@@ -266,7 +266,12 @@ def tune(controller, space, *, rig="ideal", plants=None, objective=None, constra
         found = minimize(objective_function, start, method="Nelder-Mead", bounds=bounds,
                          options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-12})
     gains = {k: float(10.0 ** v) for k, v in zip(names, found.x, strict=True)}
-    entry = next((h for h in reversed(history) if h["params"] == gains), None)
+    # the evaluation of the optimiser's best point: 10 ** x of one number and of an array
+    # may differ in the last bit, so match within 1e-12 and report the values that ran
+    entry = next((h for h in reversed(history)
+                  if all(math.isclose(h["params"][k], v, rel_tol=1e-12) for k, v in gains.items())),
+                 None)
+    gains = gains if entry is None else dict(entry["params"])
     fastest = None if entry is None else entry["fastest_pole"]
     score = float(found.fun)
     return TuningResult(gains, {**fixed, **gains}, score,

@@ -68,6 +68,20 @@ def test_bandwidth_cap_puts_the_optimum_on_the_cap():
     assert result.simulations == len(result.history) - len(capped)
 
 
+def test_result_is_the_evaluated_best_point_even_where_its_power_rounds_differently():
+    """Seed 19 ends on eta_gain = 10 ** x where the power of one number and of an array of
+    one differ in the last bit: the result is still the point that ran, feasible, with its
+    score."""
+    result = tune("pbc", {"pbc.eta_gain": (10.0, 1000.0)}, plants="nominal",
+                  objective={"T": 0.2}, constraints={"max_pole": None}, popsize=5, maxiter=0,
+                  seed=19)
+    ran = [h for h in result.history if h["params"] == result.gains]
+    assert len(ran) == 1
+    assert result.feasible
+    assert result.score == ran[0]["score"] == min(h["score"] for h in result.history)
+    assert result.plant_scores is not None
+
+
 def test_same_seed_same_history_and_pressure_rate_cap():
     kwargs = {"plants": "nominal", "objective": {"T": 0.3},
               "constraints": {"max_pole": None, "max_pressure_rate": 1.0}, "popsize": 5,
