@@ -15,8 +15,8 @@ from pmctl.comparison.study import (
     bootstrap,
     paired_ratio,
     score_design,
+    score_study,
     stability_region,
-    study,
 )
 from pmctl.evaluation import evaluate, loop_poles, rig_loop
 from pmctl.report import ALL_FIGURES
@@ -152,7 +152,7 @@ def test_figures_15_to_17_from_a_small_scoring():
     assert len(results[15].rows) == 2 * 2 * len(DESIGNS)
     assert results[16].rows == []
     assert len(results[17].rows) == 2 * 25
-    names = best_designs(study(3, 0.6))
+    names = best_designs(score_study(3, 0.6))
     assert len(names) == 2
     assert {r["controller"] for r in results[17].rows} == {DESIGNS[n].label for n in names}
     for result in results.values():

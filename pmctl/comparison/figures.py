@@ -2,7 +2,7 @@
 
 ``pmctl figures --only 15,16,17`` writes them from the committed tuned gains
 (:func:`~pmctl.comparison.load_tuned_gains`); figures 15 and 16 share one
-scoring of every design on both rigs (:func:`~pmctl.comparison.study.study`).
+scoring of every design on both rigs (:func:`~pmctl.comparison.score_study`).
 Each returns a :class:`~pmctl.figures.FigureResult` with its metrics rows.
 """
 
@@ -20,8 +20,8 @@ from .study import (
     SCORING_PLANTS,
     bootstrap,
     over_plants,
+    score_study,
     stability_region,
-    study,
 )
 
 __all__ = ["COMPARISON_FIGURES", "best_designs", "fig15", "fig16", "fig17"]
@@ -51,7 +51,7 @@ def best_designs(scores, rig="realistic", count=2):
     Parameters
     ----------
     scores : dict
-        ``{(design, rig): DesignScores}`` from :func:`~pmctl.comparison.study.study`.
+        ``{(design, rig): DesignScores}`` from :func:`~pmctl.comparison.score_study`.
     rig : str, default "realistic"
         The rig.
     count : int, default 2
@@ -82,7 +82,7 @@ def fig15(*, T=10.0, n=SCORING_PLANTS["n"]):
     pmctl.figures.FigureResult
         Two rows (median, 95th percentile over the plants) per design and rig.
     """
-    scores = study(n, T)
+    scores = score_study(n, T)
     fig = Figure(figsize=(10, 4.5), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     for ax, rig in zip(axes, _RIGS, strict=True):
@@ -136,7 +136,7 @@ def fig16(*, T=10.0, n=SCORING_PLANTS["n"]):
     pmctl.figures.FigureResult
         No rows (the numbers are Fig. 15's).
     """
-    scores = study(n, T)
+    scores = score_study(n, T)
     fig = Figure(figsize=(7.5, 5), layout="constrained")
     ax = fig.add_subplot()
     for rig, fill, style in (("ideal", "none", ":"), ("realistic", None, "-")):
@@ -184,7 +184,7 @@ def fig17(*, T=10.0, n=SCORING_PLANTS["n"], valve_taus=(0.0075, 0.015, 0.03, 0.0
         One row per design and grid point (RMS and max error, IAE over the
         second half of the run, peak pressure).
     """
-    scores = study(n, T)
+    scores = score_study(n, T)
     names = best_designs(scores)
     fig = Figure(figsize=(10, 4.5), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)

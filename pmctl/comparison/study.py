@@ -11,8 +11,8 @@ r"""Scoring the tuned designs on fresh plants, with bootstrap intervals, and the
 * :func:`stability_region`: where a design's gains stay stable when the rig's
   valve lag and sample period change (:data:`STABILITY_CRITERION`).
 
-:func:`study` scores every design on both rigs once per process and
-:mod:`pmctl.comparison.figures` draws from it.
+:func:`score_study` scores every design on both rigs once per process and
+figures 15-17 draw from it.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from ..scoring import REALISTIC_RIG, PlantSet, as_rig
 from .designs import DESIGNS, tuned_entry
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "SCORING_PLANTS", "STABILITY_CRITERION", "DesignScores",
-           "bootstrap", "over_plants", "paired_ratio", "score_design", "stability_region",
-           "study"]
+           "bootstrap", "over_plants", "paired_ratio", "score_design", "score_study",
+           "stability_region"]
 
 #: The fresh plants the tuned designs are scored on: 200, +/-10 %, seed 1 (tuning used seed 0).
 SCORING_PLANTS = {"n": 200, "uncertainty": 0.1, "seed": 1}
@@ -263,7 +263,7 @@ def paired_ratio(a, b, statistic="median", *, resamples=BOOTSTRAP_RESAMPLES, see
 
 
 @functools.lru_cache(maxsize=4)
-def study(n=SCORING_PLANTS["n"], T=10.0):
+def score_study(n=SCORING_PLANTS["n"], T=10.0):
     """Every design on both rigs with its own rig's tuned gains, scored once per process.
 
     Parameters
