@@ -169,7 +169,7 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
 
     Returns
     -------
-    BatchResponse
+    pmctl.batch.BatchResponse
         Outputs and states of every member at the samples t_k = k Ts (the
         outputs of a digital block at t_k are the values it holds over
         [t_k, t_k+1)). A member whose state went non-finite or whose step

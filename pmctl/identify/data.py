@@ -101,7 +101,7 @@ def read_measurements(data, *, required=("t", "P", "x"), columns=None, units=Non
 
     Parameters
     ----------
-    data : pandas.DataFrame, mapping or path
+    data : pandas.DataFrame, mapping or str
         The measurements: a DataFrame, a mapping of equal-length arrays, or
         the path of a CSV file whose first row names the columns.
     required : tuple of str, default ("t", "P", "x")

@@ -99,7 +99,7 @@ class DynamicFit:
 
     Parameters
     ----------
-    coeffs : CoefficientSet
+    coeffs : pmctl.CoefficientSet
         All ten coefficients: the fitted ones and those held fixed.
     estimates : Estimates
         The free coefficients with ``stderr``, ``intervals`` (95 %) and
@@ -146,7 +146,7 @@ class DynamicFit:
 
         Parameters
         ----------
-        record : pandas.DataFrame, mapping or path
+        record : pandas.DataFrame, mapping or str
             Columns ``t``, ``P``, ``x`` (see :func:`~pmctl.identify.read_measurements`).
         M : float, optional
             Its mass [kg]; default the first record's.
@@ -317,10 +317,10 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
 
     Parameters
     ----------
-    records : record or list of records
+    records : pandas.DataFrame, mapping, str or list
         Each a pandas DataFrame, mapping or CSV path with columns ``t`` [s],
         ``P`` [Pa], ``x`` [m] (see :func:`~pmctl.identify.read_measurements`).
-    M : float or sequence of float
+    M : float or list of float
         Moving mass [kg] of each record (one value for all).
     g : float, default 9.81
         Gravitational acceleration [m/s^2].
@@ -328,7 +328,7 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
         The coefficients held fixed (and the start of the free ones), e.g.
         :func:`~pmctl.identify.fit_static`'s result. Needed unless all ten
         are free and given in ``start``.
-    free : sequence of str, default ("B0i", "B1i", "B0d", "B1d")
+    free : tuple of str, default ("B0i", "B1i", "B0d", "B1d")
         Coefficients to fit, any subset of :data:`~pmctl.COEFFICIENT_KEYS`.
     start : mapping, optional
         Start values of free coefficients; default those of ``static``, and

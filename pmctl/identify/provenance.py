@@ -18,7 +18,7 @@ def source_entry(data) -> dict:
 
     Parameters
     ----------
-    data : pandas.DataFrame, mapping or path
+    data : pandas.DataFrame, mapping or str
         What a fit read.
 
     Returns

@@ -53,7 +53,7 @@ class StaticFit:
 
     Parameters
     ----------
-    coeffs : CoefficientSet
+    coeffs : pmctl.CoefficientSet
         The ten coefficients (SI units) with the pressure range of the points
         used and the provenance; the damping entries are those given to the
         fit (0 by default: a static test cannot see damping).
@@ -236,7 +236,7 @@ def fit_static(data, *, spring="two-range", P_range=None, damping=None, pressure
 
     Parameters
     ----------
-    data : pandas.DataFrame, mapping or path
+    data : pandas.DataFrame, mapping or str
         Points with columns ``P`` [Pa], ``x`` [m] and ``F`` [N] (force the
         muscle pulls with, at rest); see
         :func:`~pmctl.identify.read_measurements` for ``columns`` and ``units``.

@@ -40,7 +40,7 @@ def example_muscle(scale=1.0, *, one_range=False, seed=0):
 
     Returns
     -------
-    CoefficientSet
+    pmctl.CoefficientSet
         Drawn around Table 1's shape: force threshold 100-160 kPa, force gain
         0.8-1.2 x scale x 720e-6 N/Pa; a spring of K* = 1.5-3.5 kN/m x scale at
         P* (200-350 kPa), 2-4 K* at 100 kPa and 1.5-3 K* at 600 kPa (one line:
@@ -117,9 +117,9 @@ def synthetic_static(coeffs, pressures, contractions=None, *, noise=None, seed=0
     ----------
     coeffs : str or mapping
         The true muscle.
-    pressures : sequence of float
+    pressures : list of float
         Held pressures [Pa].
-    contractions : sequence of float, optional
+    contractions : list of float, optional
         Contractions [m] at which the force is read; default eight from 0 to
         80 % of the free contraction (where F = 0) at each pressure.
     noise : mapping or False, optional
