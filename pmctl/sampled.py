@@ -24,16 +24,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import control as ct
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ._block import check_params
 from ._checks import check_choice
-from .engine import CompiledLoop
+from ._sampled_loop import run_sampled
 from .sampled_batch import simulate_sampled_batch
 from .sampled_fast import simulate_sampled_fast
-from .simulate import SimulationError, _positive, rest_state
 
 __all__ = ["SAMPLED_ENGINES", "PositionSensor", "position_sensor", "simulate_sampled",
            "simulate_sampled_batch"]
@@ -132,18 +129,6 @@ def position_sensor(resolution=1e-5, noise=0.0, velocity_tau=0.005, seed=0):
     return PositionSensor(float(resolution), float(noise), float(velocity_tau), int(seed))
 
 
-def _digital_blocks(sys, digital):
-    if digital is None:
-        return [b.name for b in sys.syslist
-                if getattr(getattr(b, "pmctl_block", None), "role", None) in ("controller",
-                                                                              "observer")]
-    names = [b.name for b in sys.syslist]
-    unknown = [d for d in digital if d not in names]
-    if unknown:
-        raise ValueError(f"no block {unknown[0]!r} to run digitally; blocks are {names}")
-    return list(digital)
-
-
 def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None, params=None,
                      method="LSODA", rtol=1e-10, atol=1e-12, engine="fast"):
     """Simulate a loop with its controller and observer sampled every ``Ts`` (zero-order hold).
@@ -161,7 +146,7 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
         Names of the blocks run at the samples; default the blocks with the
         role controller or observer. A compiled controller
         (:func:`pmctl.codegen.build`) runs in place of the loop's controller
-        and observer blocks (software in the loop).
+        and observer blocks (software in the loop), with either engine.
     sensor : PositionSensor, optional
         What the digital blocks read as ``x`` and ``v``; default the true
         plant signals at the sample.
@@ -199,96 +184,27 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
     >>> resp.time.size
     101
     """
-    if hasattr(digital, "simulate_sampled"):     # compiled code (pmctl.codegen): its own loop
-        return digital.simulate_sampled(sys, T, Ts=Ts, sensor=sensor, x0=x0, params=params,
-                                        method=method, rtol=rtol, atol=atol)
     if check_choice("engine", engine, SAMPLED_ENGINES) == "fast":
         return simulate_sampled_fast(sys, T, Ts=Ts, digital=digital, sensor=sensor, x0=x0,
                                      params=params, method=method, rtol=rtol, atol=atol)
-    T = _positive("end time T", T, "s")
-    Ts = _positive("sample period Ts", Ts, "s")
-    check_params(sys, params)
-    loop = CompiledLoop(sys)
-    sys = loop.sys
-    names = _digital_blocks(sys, digital)
-    steps = {s.block.name: s for s in loop._order}
-    digital_steps = [steps[n] for n in names]
-    x = rest_state(sys, params) if x0 is None else np.array(x0, dtype=float).reshape(-1)
-    loop.bind(params)
-    if sensor is not None:
-        sensor.reset()
-    u_ext = np.zeros(sys.ninputs)
-    analog_states = np.ones(sys.nstates, bool)
+    return run_sampled(sys, T, Ts, digital, sensor, x0, params,
+                       lambda loop, steps: _reference_interval(loop, steps, method, rtol, atol))
+
+
+def _reference_interval(loop, digital_steps, method, rtol, atol):
+    """The reference's integrator of an interval: the whole loop, the digital states masked."""
+    u_ext = np.zeros(loop.sys.ninputs)
+    analog_states = np.ones(loop.nstates, bool)
     for step in digital_steps:
         analog_states[step.states] = False
-    n_samples = math.ceil(T / Ts - 1e-9) + 1
-    times = Ts * np.arange(n_samples)
-    outputs = np.zeros((sys.noutputs, n_samples))
-    states = np.zeros((sys.nstates, n_samples))
-    plant_x = _plant_x_index(loop)
-    for k, t in enumerate(times):
-        measured = None
-        if sensor is not None and plant_x is not None:
-            measured = sensor.measure(float(x[plant_x]), Ts)
-        held, u_all, y = _sample(loop, t, x, u_ext, digital_steps, measured)
-        outputs[:, k] = sys.output_map @ np.concatenate([y[:-1], u_all])
-        states[:, k] = x
-        if k == n_samples - 1:
-            break
-        for step in digital_steps:           # forward Euler on the digital states
-            if step.block.nstates:
-                x[step.states] = x[step.states] + Ts * np.asarray(step.block.updfcn(
-                    t, x[step.states], u_all[step.inputs], step.block._current_params))
 
-        def rhs(tt, xx, held=held):
+    def interval(t0, t1, x, held):
+        def rhs(tt, xx):
             dx = loop.rhs_held(tt, xx, u_ext, held)
             dx[~analog_states] = 0.0
             return dx
 
-        soln = solve_ivp(rhs, (t, times[k + 1]), x, method=method, rtol=rtol, atol=atol)
-        if not soln.success or not np.all(np.isfinite(soln.y[:, -1])):
-            raise SimulationError(f"simulation of {sys.name!r} between samples at "
-                                  f"t = {t:.4g} s failed: {soln.message}")
-        x = soln.y[:, -1].copy()
-    return ct.TimeResponseData(
-        times, outputs, states, np.zeros((sys.ninputs, n_samples)), params=params,
-        issiso=sys.issiso(), output_labels=sys.output_labels, input_labels=sys.input_labels,
-        state_labels=sys.state_labels, sysname=sys.name,
-        title=f"Sampled-data response for {sys.name} (Ts = {Ts:g} s)")
+        soln = solve_ivp(rhs, (t0, t1), x, method=method, rtol=rtol, atol=atol)
+        return soln.y[:, -1], soln.success, soln.message
 
-
-def _plant_x_index(loop):
-    """Flat output index of the plant's ``x``, if the loop has a pmctl plant."""
-    for step in loop._order:
-        if getattr(getattr(step.block, "pmctl_block", None), "role", None) == "plant":
-            return step.states.start + step.block.state_labels.index("x")
-    return None
-
-
-def _sample(loop, t, x, u_ext, digital_steps, measured):
-    """Evaluate every block once at a sample; digital blocks read the sensor if given.
-
-    Returns the held outputs of the digital blocks, every block's inputs after
-    the whole pass (what the digital states are updated with), and all outputs.
-    """
-    digital = {id(s) for s in digital_steps}
-
-    def inputs(step, y):
-        u = step.gather(y, u_ext)
-        if measured is not None and id(step) in digital:
-            for label, value in zip(("x", "v"), measured, strict=True):
-                if label in step.block.input_labels:
-                    u[step.block.input_labels.index(label)] = value
-        return u
-
-    y = np.zeros(loop._nout + 1)
-    for step in loop._order:
-        block = step.block
-        y[step.outputs] = (block.outfcn(t, x[step.states], inputs(step, y),
-                                        block._current_params)
-                           if block.outfcn is not None else x[step.states][:block.noutputs])
-    u_all = np.zeros(loop._nin)
-    for step in loop._order:     # inputs once all outputs are known (a block's input may
-        u_all[step.inputs] = inputs(step, y)      # come from a block evaluated after it)
-    held = {id(step): y[step.outputs].copy() for step in digital_steps}
-    return held, u_all, y
+    return interval

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.integrate import DOP853
 
 from ._block import check_params
+from ._sampled_loop import DigitalBlocks, digital_names, plant_x_index
 from .batch import BatchResponse, _member_params
 from .engine import CompiledLoop
 from .sampled_fast import ContinuousPart
@@ -47,37 +48,6 @@ _A, _B, _C, _E3, _E5 = DOP853.A, DOP853.B, DOP853.C, DOP853.E3, DOP853.E5
 _STAGES = DOP853.n_stages
 _EXPONENT = -1.0 / (DOP853.error_estimator_order + 1)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
-
-
-def _sample(loop, t, x, digital, measured):
-    """Every block once at a sample, for the members in ``x`` (nstates, M).
-
-    The batch form of :func:`pmctl.sampled._sample`: the digital blocks read
-    the sensor (``measured`` = (x, v) rows) where given; returns their held
-    outputs, every block's inputs after the pass, and all outputs.
-    """
-    members = x.shape[1]
-    u_ext = np.zeros((loop.sys.ninputs, members))
-    digital_ids = {id(s) for s in digital}
-
-    def inputs(step, y):
-        u = step.gather(y, u_ext)
-        if measured is not None and id(step) in digital_ids:
-            for label, value in zip(("x", "v"), measured, strict=True):
-                if label in step.block.input_labels:
-                    u[step.block.input_labels.index(label)] = value
-        return u
-
-    y = np.zeros((loop._nout + 1, members))
-    for step in loop._order:
-        block = step.block
-        value = (block.outfcn(t, x[step.states], inputs(step, y), block._current_params)
-                 if block.outfcn is not None else x[step.states][:block.noutputs])
-        y[step.outputs] = np.asarray(value).reshape(block.noutputs, -1)
-    u_all = np.zeros((loop._nin, members))
-    for step in loop._order:
-        u_all[step.inputs] = inputs(step, y)
-    return {id(s): y[s.outputs].copy() for s in digital}, u_all, y
 
 
 class _Sensor:
@@ -204,8 +174,6 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
     >>> batch.signal("x").shape
     (3, 51)
     """
-    from .sampled import _digital_blocks, _plant_x_index  # noqa: PLC0415 - imports this module
-
     T = _positive("end time T", T, "s")
     Ts = _positive("sample period Ts", Ts, "s")
     max_step = Ts if max_step is None else _positive("max_step", max_step, "s")
@@ -220,15 +188,19 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
         raise ValueError(f"simulate_sampled_batch evaluates blocks on arrays of members at their "
                          f"own times; block {scalar[0]!r} wraps a user function of one time "
                          "(use simulate_sampled for each member)")
-    part = ContinuousPart(loop, _digital_blocks(loop.sys, digital))
+    if hasattr(digital, "sampled_part"):
+        raise ValueError("simulate_sampled_batch runs the Python digital blocks; run a compiled "
+                         "controller with simulate_sampled")
+    digital = DigitalBlocks(loop, digital_names(loop.sys, digital))
+    part = ContinuousPart(loop, [s.block.name for s in digital.steps])
     X = rest_state(sys, varied) if x0 is None else np.array(x0, dtype=float)
     if X.shape not in ((sys.nstates,), (sys.nstates, n)) or not np.all(np.isfinite(X)):
         raise ValueError(f"x0 must be finite with shape ({sys.nstates},) or ({sys.nstates}, {n}) "
                          f"({sys.state_labels}), got shape {X.shape}")
     X = np.broadcast_to(X.reshape(sys.nstates, -1), (sys.nstates, n)).copy()
     n_samples = math.ceil(T / Ts - 1e-9) + 1
-    run = _Run(loop, part, varied, n, Ts * np.arange(n_samples), Ts,
-               (rtol, atol, max_step, h_min), _plant_x_index(loop))
+    run = _Run(loop, digital, part, varied, n, Ts * np.arange(n_samples), Ts,
+               (rtol, atol, max_step, h_min), plant_x_index(loop))
     if sensor is not None and run.plant_x is not None:
         seeds = np.full(n, sensor.seed) if seeds is None else np.asarray(seeds, dtype=int)
         if seeds.shape != (n,):
@@ -243,8 +215,9 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
 class _Run:
     """The state of a batch run: per member its sample index, time, step and held outputs."""
 
-    def __init__(self, loop, part, varied, n, times, Ts, tolerances, plant_x):
-        self.loop, self.part, self.varied, self.times, self.Ts = loop, part, varied, times, Ts
+    def __init__(self, loop, digital, part, varied, n, times, Ts, tolerances, plant_x):
+        self.loop, self.digital, self.part = loop, digital, part
+        self.varied, self.times, self.Ts = varied, times, Ts
         self.rtol, self.atol, self.max_step, self.h_min = tolerances
         self.plant_x, self.sensor = plant_x, None
         self.rows = np.flatnonzero(part.states)          # continuous states: the error norm
@@ -261,13 +234,11 @@ class _Run:
         measured = None
         if self.sensor is not None:
             measured = self.sensor.measure(members, k, X[self.plant_x], self.Ts)
-        held, u_all, y = _sample(self.loop, t, X, self.part.digital, measured)
+        u_ext = np.zeros((self.loop.sys.ninputs, X.shape[1]))
+        held, u_all, y = self.digital.sample(k, t, X, u_ext, measured)
         self.outputs[:, members, k] = self.loop.sys.output_map @ np.concatenate([y[:-1], u_all])
         self.states[:, members, k] = X
-        for step in self.part.digital:            # forward Euler on the digital states
-            if step.block.nstates:
-                X[step.states] = X[step.states] + self.Ts * np.asarray(step.block.updfcn(
-                    t, X[step.states], u_all[step.inputs], step.block._current_params))
+        self.digital.advance(t, X, u_all, self.Ts)     # forward Euler on the digital states
         return held
 
     def start(self, t, X, Y, end):

@@ -17,22 +17,20 @@ integrates the intervals with the reference's solver steps: LSODA through one
 call of the compiled ODEPACK code per interval (``scipy.integrate.odeint`` with
 the next sample as critical time), which takes the steps ``solve_ivp`` takes
 from Python one at a time; any other method through ``solve_ivp`` itself. The
-digital blocks run at the samples through the reference's own code. The
+samples, the digital blocks (or a compiled controller) and the record are the
+reference's own loop, with only the integrator between samples replaced. The
 samples therefore equal the reference's to the last bit; the tests check it.
 :mod:`pmctl.sampled_batch` uses the same part for many members.
 """
 
 from __future__ import annotations
 
-import math
 import warnings
 
-import control as ct
 import numpy as np
 from scipy.integrate import ODEintWarning, odeint, solve_ivp
 
-from .engine import CompiledLoop
-from .simulate import SimulationError, _positive, rest_state
+from ._sampled_loop import run_sampled
 
 __all__ = ["ContinuousPart", "simulate_sampled_fast"]
 
@@ -182,9 +180,10 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
         End time [s].
     Ts : float, default 0.01
         Sample period [s].
-    digital : list of str, optional
+    digital : list of str or pmctl.codegen.CompiledController, optional
         Blocks run at the samples; default those with the role controller or
-        observer.
+        observer. A compiled controller runs in place of the controller and
+        observer, as in :func:`~pmctl.sampled.simulate_sampled`.
     sensor : pmctl.sampled.PositionSensor, optional
         What the digital blocks read as ``x`` and ``v``.
     x0 : array, optional
@@ -222,54 +221,23 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
     >>> simulate_sampled_fast(closed_loop("pbcndo"), T=0.5).time.size
     51
     """
-    from ._block import check_params  # noqa: PLC0415 - the reference's own helpers
-    from .sampled import _digital_blocks, _plant_x_index, _sample  # noqa: PLC0415
+    return run_sampled(sys, T, Ts, digital, sensor, x0, params,
+                       lambda loop, steps: _fast_interval(loop, steps, method, rtol, atol))
 
-    T = _positive("end time T", T, "s")
-    Ts = _positive("sample period Ts", Ts, "s")
-    check_params(sys, params)
-    loop = CompiledLoop(sys)
-    sys = loop.sys
-    part = ContinuousPart(loop, _digital_blocks(sys, digital))
-    x = rest_state(sys, params) if x0 is None else np.array(x0, dtype=float).reshape(-1)
-    loop.bind(params)
-    if sensor is not None:
-        sensor.reset()
-    u_ext = np.zeros(sys.ninputs)
-    n_samples = math.ceil(T / Ts - 1e-9) + 1
-    times = Ts * np.arange(n_samples)
-    outputs = np.zeros((sys.noutputs, n_samples))
-    states = np.zeros((sys.nstates, n_samples))
-    plant_x = _plant_x_index(loop)
-    for k, t in enumerate(times):
-        measured = None
-        if sensor is not None and plant_x is not None:
-            measured = sensor.measure(float(x[plant_x]), Ts)
-        held, u_all, y_all = _sample(loop, t, x, u_ext, part.digital, measured)
-        outputs[:, k] = sys.output_map @ np.concatenate([y_all[:-1], u_all])
-        states[:, k] = x
-        if k == n_samples - 1:
-            break
-        for step in part.digital:            # forward Euler on the digital states
-            if step.block.nstates:
-                x[step.states] = x[step.states] + Ts * np.asarray(step.block.updfcn(
-                    t, x[step.states], u_all[step.inputs], step.block._current_params))
+
+def _fast_interval(loop, digital_steps, method, rtol, atol):
+    """The fast engine's integrator of an interval: the continuous part alone."""
+    part = ContinuousPart(loop, [s.block.name for s in digital_steps])
+
+    def interval(t0, t1, x, held):
         y = part.hold(held)
 
-        def rhs(tt, xx, y=y):
+        def rhs(tt, xx):
             return part.derivative(tt, xx, y)
 
         if method == "LSODA":
-            x_next, ok, message = _lsoda(rhs, x, t, times[k + 1], rtol, atol)
-        else:
-            soln = solve_ivp(rhs, (t, times[k + 1]), x, method=method, rtol=rtol, atol=atol)
-            x_next, ok, message = soln.y[:, -1], soln.success, soln.message
-        if not ok or not np.all(np.isfinite(x_next)):
-            raise SimulationError(f"simulation of {sys.name!r} between samples at "
-                                  f"t = {t:.4g} s failed: {message}")
-        x = np.array(x_next, dtype=float)
-    return ct.TimeResponseData(
-        times, outputs, states, np.zeros((sys.ninputs, n_samples)), params=params,
-        issiso=sys.issiso(), output_labels=sys.output_labels, input_labels=sys.input_labels,
-        state_labels=sys.state_labels, sysname=sys.name,
-        title=f"Sampled-data response for {sys.name} (Ts = {Ts:g} s)")
+            return _lsoda(rhs, x, t0, t1, rtol, atol)
+        soln = solve_ivp(rhs, (t0, t1), x, method=method, rtol=rtol, atol=atol)
+        return soln.y[:, -1], soln.success, soln.message
+
+    return interval

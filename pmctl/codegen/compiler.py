@@ -187,7 +187,8 @@ class CompiledController:
     It holds one parameter struct (``<prefix>_default_params`` at load) and one
     state; its method ``step`` calls ``<prefix>_step`` on them. Passed as
     ``digital=`` to :func:`pmctl.sampled.simulate_sampled` it replaces the
-    Python controller and observer of the loop (its method ``simulate_sampled``).
+    Python controller and observer of the loop (its method ``sampled_part``
+    gives the loop its digital part; ``simulate_sampled`` is a shortcut).
     """
 
     def __init__(self, code, library):
@@ -300,9 +301,33 @@ class CompiledController:
         return StepResult(int(status), self._out.P,
                           self._out.d_hat if "d_hat" in self.code.outputs else None)
 
+    def sampled_part(self, loop, *, Ts, params=None):
+        """The compiled controller as the digital part of a sampled loop (the hook of ``digital=``).
+
+        Parameters
+        ----------
+        loop : pmctl.engine.CompiledLoop
+            The loop whose controller (and observer) the code was generated from.
+        Ts : float
+            Sample period [s]; must be the compiled one.
+        params : mapping, optional
+            Overrides keyed like the loop's params; those of the controller and
+            observer reach the C parameters of the run (not this object's).
+
+        Returns
+        -------
+        pmctl.codegen.sil.CompiledPart
+            A fresh C state and parameters for one run.
+        """
+        from .sil import CompiledPart  # noqa: PLC0415 - loaded when a loop runs
+
+        return CompiledPart(self, loop, Ts, params)
+
     def simulate_sampled(self, sys, T=10.0, *, Ts=0.01, sensor=None, x0=None, params=None,
-                         method="LSODA", rtol=1e-10, atol=1e-12):
+                         method="LSODA", rtol=1e-10, atol=1e-12, engine="fast"):
         """Run the loop with this compiled controller as its digital part (SIL).
+
+        ``simulate_sampled(sys, ..., digital=self)`` of :mod:`pmctl.sampled`.
 
         Parameters
         ----------
@@ -323,6 +348,8 @@ class CompiledController:
             ``solve_ivp`` method between samples.
         rtol, atol : float, default 1e-10, 1e-12
             Its tolerances.
+        engine : {"fast", "reference"}, default "fast"
+            The engine of :func:`pmctl.sampled.simulate_sampled`.
 
         Returns
         -------
@@ -331,10 +358,11 @@ class CompiledController:
             ``controller_inputs`` (a structured array: ``time`` and what the C
             step read, ``x, v, x_ref, v_ref, a_ref``) and ``controller_status``.
         """
-        from .sil import simulate_sil  # noqa: PLC0415 - sil imports pmctl.sampled
+        from ..sampled import simulate_sampled  # noqa: PLC0415 - loaded when a loop runs
 
-        return simulate_sil(self, sys, T, Ts=Ts, sensor=sensor, x0=x0, params=params,
-                            method=method, rtol=rtol, atol=atol)
+        return simulate_sampled(sys, T, Ts=Ts, digital=self, sensor=sensor, x0=x0,
+                                params=params, method=method, rtol=rtol, atol=atol,
+                                engine=engine)
 
 
 def _get(struct, key):

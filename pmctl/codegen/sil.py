@@ -1,8 +1,8 @@
-"""Software in the loop: the compiled controller in place of the Python digital blocks.
+"""Software in the loop: the compiled controller as the digital part of a sampled loop.
 
-:func:`simulate_sil` is the sample loop of :func:`pmctl.sampled.simulate_sampled`
-(its reference implementation, step for step, with its helpers) in which the
-controller and observer blocks are not evaluated in Python: at every sample the
+:class:`CompiledPart` plugs a :class:`~pmctl.codegen.CompiledController` into the
+one sampled loop of :func:`pmctl.sampled.simulate_sampled` (either engine) in
+place of the Python controller and observer blocks: at every sample the
 compiled ``<prefix>_step`` reads what they would read (the sensor's reading,
 the reference) and its pressure and estimate are held until the next sample.
 Their states live in the C state and pass through the loop's state vector as the
@@ -12,19 +12,13 @@ Python blocks' do, so both runs see the same numbers.
 from __future__ import annotations
 
 import ctypes
-import math
 
-import control as ct
 import numpy as np
-from scipy.integrate import solve_ivp
 
-from .._block import check_params
-from ..engine import CompiledLoop
-from ..sampled import _plant_x_index
-from ..simulate import SimulationError, _positive, rest_state
+from .._sampled_loop import sample_pass
 from .blocks import controller_parts
 
-__all__ = ["simulate_sil"]
+__all__ = ["CompiledPart"]
 
 _MEASURED = ("x", "v", "x_ref", "v_ref", "a_ref")
 
@@ -61,145 +55,92 @@ def _check_match(compiled, sys, params, Ts):
     return run
 
 
-def simulate_sil(compiled, sys, T=10.0, *, Ts=0.01, sensor=None, x0=None, params=None,
-                 method="LSODA", rtol=1e-10, atol=1e-12):
-    """Simulate ``sys`` sampled every ``Ts`` with ``compiled`` as its controller and observer.
+class CompiledPart:
+    """The digital part of a sampled loop run by compiled code, with its own C state.
 
     Parameters
     ----------
     compiled : CompiledController
         From :func:`~pmctl.codegen.build`.
-    sys : control.InterconnectedSystem
+    loop : pmctl.engine.CompiledLoop
         The loop whose controller (and observer) the code was generated from.
-    T : float, default 10.0
-        End time [s].
-    Ts : float, default 0.01
+    Ts : float
         Sample period [s]; must be the compiled one.
-    sensor : PositionSensor, optional
-        What the controller reads as ``x`` and ``v``.
-    x0 : array, optional
-        Initial state; default :func:`~pmctl.rest_state`.
     params : mapping, optional
         Overrides keyed like ``sys.params``; those of the controller and observer
         are applied to the C parameters of this run as well.
-    method : str, default "LSODA"
-        ``solve_ivp`` method between samples.
-    rtol, atol : float, default 1e-10, 1e-12
-        Its tolerances.
-
-    Returns
-    -------
-    control.TimeResponseData
-        As :func:`pmctl.sampled.simulate_sampled`'s, with ``controller_inputs``
-        (structured array: ``time`` and the C inputs) and ``controller_status``.
 
     Raises
     ------
     ValueError
         If the loop's controller and observer are not those the code was
         generated from, with the same parameters (after ``params``) and Ts.
+
+    Notes
+    -----
+    At sample k the step reads the inputs (x, v, x_ref, v_ref, a_ref) of the
+    replaced blocks, the loop's entries of their states, and returns the
+    pressure P [Pa] and the estimate d_hat [N] held over [t_k, t_k+1); its
+    forward-Euler step of the states is written back into the loop's state.
+    The response gets ``controller_inputs`` (structured array: ``time`` and the
+    C inputs) and ``controller_status`` (see :data:`~pmctl.codegen.STATUS`).
     """
-    T = _positive("end time T", T, "s")
-    Ts = _positive("sample period Ts", Ts, "s")
-    check_params(sys, params)
-    run_params = _check_match(compiled, sys, params, Ts)
-    loop = CompiledLoop(sys)
-    sys = loop.sys
-    code = compiled.code
-    steps = {s.block.name: s for s in loop._order}
-    digital_steps = [steps[n] for n in code.blocks]
-    # where each C state lives in the loop's state vector
-    slots = [(key, steps[key.partition(".")[0]].states.start
-              + steps[key.partition(".")[0]].block.state_labels.index(key.partition(".")[2]))
-             for key in code.states]
-    x = rest_state(sys, params) if x0 is None else np.array(x0, dtype=float).reshape(-1)
-    loop.bind(params)
-    if sensor is not None:
-        sensor.reset()
-    u_ext = np.zeros(sys.ninputs)
-    analog_states = np.ones(sys.nstates, bool)
-    for step in digital_steps:
-        analog_states[step.states] = False
-    n_samples = math.ceil(T / Ts - 1e-9) + 1
-    times = Ts * np.arange(n_samples)
-    outputs = np.zeros((sys.noutputs, n_samples))
-    states = np.zeros((sys.nstates, n_samples))
-    read = np.zeros(n_samples, dtype=[("time", float)] + [(k, float) for k in _MEASURED])
-    status = np.zeros(n_samples, dtype=int)
-    plant_x = _plant_x_index(loop)
-    state, inputs, out = compiled._State(), compiled._Inputs(), compiled._Outputs()
-    refs = [ctypes.byref(o) for o in (state, run_params, inputs, out)]
-    held_values = {"P": 0.0, "d_hat": 0.0}
-    for k, t in enumerate(times):
-        measured = None
-        if sensor is not None and plant_x is not None:
-            measured = sensor.measure(float(x[plant_x]), Ts)
-        held = _held(digital_steps, code, held_values)
-        y = loop._outputs(t, x, u_ext, loop._order, held=held)
-        signals = _read(digital_steps, y, u_ext, measured)
+
+    def __init__(self, compiled, loop, Ts, params=None):
+        self.compiled, self.loop = compiled, loop
+        self._run_params = _check_match(compiled, loop.sys, params, Ts)
+        code = compiled.code
+        steps = {s.block.name: s for s in loop._order}
+        self.steps = [steps[n] for n in code.blocks]        # the controller, then the observer
+        # where each C state lives in the loop's state vector
+        self._slots = []
+        for key in code.states:
+            block, _, label = key.partition(".")
+            where = steps[block].states.start + steps[block].block.state_labels.index(label)
+            self._slots.append((block, label, where))
+        self._state, self._inputs = compiled._State(), compiled._Inputs()
+        self._out = compiled._Outputs()
+        self._refs = [ctypes.byref(o) for o in (self._state, self._run_params, self._inputs,
+                                                self._out)]
+        self._held = self._hold({"P": 0.0, "d_hat": 0.0})
+        self._read, self._status = [], []
+
+    def _hold(self, values):
+        """Held outputs of the replaced blocks: P of the controller, d_hat of the observer."""
+        held = {id(self.steps[0]): np.array([values["P"]])}
+        if len(self.steps) == 2:
+            held[id(self.steps[1])] = np.array([values["d_hat"]])
+        return held
+
+    def sample(self, k, t, x, u_ext, measured):
+        """One C step at sample ``k``; returns what :func:`pmctl._sampled_loop.sample_pass` does."""
+        _, u_all, _ = sample_pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
+        signals = dict.fromkeys(_MEASURED, 0.0)     # a_ref = 0 if no block reads it
+        for step in reversed(self.steps):           # the controller's reading wins
+            u = u_all[step.inputs]
+            signals.update((label, float(u[i])) for i, label in
+                           enumerate(step.block.input_labels) if label in signals)
         for key in _MEASURED:
-            setattr(inputs, key, signals[key])
-        read[k] = (t, *(getattr(inputs, key) for key in _MEASURED))
+            setattr(self._inputs, key, signals[key])
+        self._read.append((t, *(getattr(self._inputs, key) for key in _MEASURED)))
         if k == 0:
-            compiled._init(refs[0], refs[1], refs[2])
-        for key, where in slots:        # the digital states, as the loop holds them
-            setattr(getattr(state, key.partition(".")[0]), key.partition(".")[2], x[where])
-        status[k] = compiled._step(*refs)
-        held_values = {name: getattr(out, name) for name in code.outputs}
-        held = _held(digital_steps, code, held_values)
-        u_all = np.zeros(loop._nin)
-        y = loop._outputs(t, x, u_ext, loop._order, held=held)
-        for step in loop._order:
-            u_all[step.inputs] = _inputs(step, y, u_ext, measured, digital_steps)
-        outputs[:, k] = sys.output_map @ np.concatenate([y[:-1], u_all])
-        states[:, k] = x
-        if k == n_samples - 1:
-            break
-        for key, where in slots:        # the forward-Euler step the C code made
-            x[where] = getattr(getattr(state, key.partition(".")[0]), key.partition(".")[2])
+            self.compiled._init(*self._refs[:3])
+        for block, label, where in self._slots:     # the digital states, as the loop holds them
+            setattr(getattr(self._state, block), label, x[where])
+        self._status.append(self.compiled._step(*self._refs))
+        self._held = self._hold({name: getattr(self._out, name)
+                                 for name in self.compiled.code.outputs})
+        return sample_pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
 
-        def rhs(tt, xx, held=held):
-            dx = loop.rhs_held(tt, xx, u_ext, held)
-            dx[~analog_states] = 0.0
-            return dx
+    def advance(self, t, x, u_all, Ts):
+        """Write the forward-Euler step the C code made into the loop's state ``x``."""
+        for block, label, where in self._slots:
+            x[where] = getattr(getattr(self._state, block), label)
 
-        soln = solve_ivp(rhs, (t, times[k + 1]), x, method=method, rtol=rtol, atol=atol)
-        if not soln.success or not np.all(np.isfinite(soln.y[:, -1])):
-            raise SimulationError(f"simulation of {sys.name!r} between samples at "
-                                  f"t = {t:.4g} s failed: {soln.message}")
-        x = soln.y[:, -1].copy()
-    resp = ct.TimeResponseData(
-        times, outputs, states, np.zeros((sys.ninputs, n_samples)), params=params,
-        issiso=sys.issiso(), output_labels=sys.output_labels, input_labels=sys.input_labels,
-        state_labels=sys.state_labels, sysname=sys.name,
-        title=f"Sampled-data response for {sys.name} (Ts = {Ts:g} s), compiled controller")
-    resp.controller_inputs = read
-    resp.controller_status = status
-    return resp
-
-
-def _held(digital_steps, code, values):
-    """Held outputs of the digital blocks: P of the controller, d_hat of the observer."""
-    held = {id(digital_steps[0]): np.array([values["P"]])}
-    if len(digital_steps) == 2:
-        held[id(digital_steps[1])] = np.array([values["d_hat"]])
-    return held
-
-
-def _inputs(step, y, u_ext, measured, digital_steps):
-    u = step.gather(y, u_ext)
-    if measured is not None and any(step is d for d in digital_steps):
-        for label, value in zip(("x", "v"), measured, strict=True):
-            if label in step.block.input_labels:
-                u[step.block.input_labels.index(label)] = value
-    return u
-
-
-def _read(digital_steps, y, u_ext, measured):
-    """The measurement and reference the digital blocks read (a_ref = 0 if none reads it)."""
-    signals = dict.fromkeys(_MEASURED, 0.0)
-    for step in reversed(digital_steps):     # the controller's reading wins
-        u = _inputs(step, y, u_ext, measured, digital_steps)
-        signals.update((label, float(u[i])) for i, label in enumerate(step.block.input_labels)
-                       if label in signals)
-    return signals
+    def finish(self, resp):
+        """Add ``controller_inputs`` and ``controller_status`` to the response."""
+        resp.title = f"{resp.title}, compiled controller"
+        resp.controller_inputs = np.array(
+            self._read, dtype=[("time", float)] + [(k, float) for k in _MEASURED])
+        resp.controller_status = np.array(self._status, dtype=int)
+        return resp
