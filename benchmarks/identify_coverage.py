@@ -2,7 +2,8 @@
 
 Run from the repository root (about an hour on two cores):
 
-    python benchmarks/identify_coverage.py [--reps 20] [--out docs/_static/identify_coverage.md]
+    python benchmarks/identify_coverage.py [--reps 20] [--muscles 0 1 2] \
+        [--out docs/_static/identify_coverage.md]
 
 For each of the three muscles of ``tests/identify_cases.py`` (0.5, 3 and 10 times Table 1's
 forces; the second with one spring line), with rig-like noise (10 um position, 1 kPa pressure,
@@ -92,9 +93,11 @@ def study(index, reps):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=20)
+    parser.add_argument("--muscles", type=int, nargs="+", default=list(range(len(MUSCLES))),
+                        help="indices into MUSCLES (default all)")
     parser.add_argument("--out", type=Path, default=None, help="Markdown table to write")
     args = parser.parse_args()
-    rows = [study(i, args.reps) for i in range(len(MUSCLES))]
+    rows = [study(i, args.reps) for i in args.muscles]
     lines = ["| muscle | spring | mass M [kg] | static: worst coefficient inside its 95 % "
              "interval | joint dynamic fit: worst inside | RMS of error / stderr | held-out "
              "RMS, median / worst [um] | fit time, median [s] | runs with a warning |",
