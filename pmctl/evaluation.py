@@ -117,23 +117,31 @@ def _limits(loop, rig):
                                                       ("P_max", rig.P_max))}
 
 
-def _stack(runs):
-    """(t, e (n, nt), P (n, nt), failures) from per-plant runs (t, e, P, failure)."""
-    t = next((run[0] for run in runs if run[0] is not None), None)
-    failures = [run[3] for run in runs]
+def _stack(parts):
+    """(t, e (n, nt), P (n, nt), failures) from runs of consecutive plants, each such a tuple."""
+    t = next((part[0] for part in parts if part[0] is not None), None)
+    failures = [f for part in parts for f in part[3]]
     if t is None:
         return None, None, None, failures
-    nan = np.full(t.size, np.nan)
-    return (t, np.vstack([nan if run[1] is None else run[1] for run in runs]),
-            np.vstack([nan if run[2] is None else run[2] for run in runs]), failures)
+    return (t, np.vstack([_rows(part[1], len(part[3]), t.size) for part in parts]),
+            np.vstack([_rows(part[2], len(part[3]), t.size) for part in parts]), failures)
+
+
+def _rows(values, n, nt):
+    """The (n, nt) values of a run of n plants, NaN if it failed (None)."""
+    return np.full((n, nt), np.nan) if values is None else values
+
+
+def _halves(members):
+    """The plants' overrides split into the first half and the rest, and the split index."""
+    n = len(next(iter(members.values())))
+    half = n // 2
+    return ({k: v[:half] for k, v in members.items()},
+            {k: v[half:] for k, v in members.items()}, half)
 
 
 def _first_line(exc):
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-
-
-def _member(members, i):
-    return {k: v[i:i + 1] for k, v in members.items()}
 
 
 def _continuous(loop, params, members, T, isolate):
@@ -153,10 +161,11 @@ def _continuous(loop, params, members, T, isolate):
     except (ValueError, ArithmeticError) as exc:
         if not isolate:
             return None, None, None, [_first_line(exc)] * n
-        # a block raised (H1 <= 0 in some plant): run the plants one by one to find which
-        runs = [_continuous(loop, params, _member(members, i), T, isolate) for i in range(n)]
-        return _stack([(r[0], None if r[1] is None else r[1][0],
-                        None if r[2] is None else r[2][0], r[3][0]) for r in runs])
+        # a block raised (H1 <= 0 in some plant): bisect to find which, so that k bad
+        # plants of n cost about 2 k log2(n) smaller batches, not n single runs
+        first, rest, _ = _halves(members)
+        return _stack([_continuous(loop, params, first, T, isolate),
+                       _continuous(loop, params, rest, T, isolate)])
     return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
 
 
@@ -205,14 +214,11 @@ def run_sampled_members(loop, params, members, rig, T, *, isolate=True):
     except (ValueError, ArithmeticError) as exc:
         if not isolate or n == 1:
             return None, None, None, [_first_line(exc)] * n
-        runs = []
-        for i in range(n):
-            shifted = replace(rig, sensor_seed=rig.sensor_seed + i)
-            t, e, P, failures = run_sampled_members(loop, params, _member(members, i), shifted,
-                                                    T, isolate=False)
-            runs.append((t, None if e is None else e[0], None if P is None else P[0],
-                         failures[0]))
-        return _stack(runs)
+        # bisect to the plants whose block raised; the second half keeps its own seeds
+        first, rest, half = _halves(members)
+        shifted = replace(rig, sensor_seed=rig.sensor_seed + half)
+        return _stack([run_sampled_members(loop, params, first, rig, T),
+                       run_sampled_members(loop, params, rest, shifted, T)])
     return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
 
 

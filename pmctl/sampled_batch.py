@@ -229,17 +229,47 @@ class _Run:
         return self.loop.binding({k: v[members] for k, v in self.varied.items()})
 
     def sample(self, members, k, X):
-        """Sample pass for ``members`` at their sample indices ``k``: record, hold, Euler step."""
+        """Sample pass for ``members`` at their sample indices ``k``: record, hold, Euler step.
+
+        ``members`` must be bound (:meth:`bind`); ``X`` is updated in place. Returns
+        the held outputs of the members that ran and a mask of those members: a
+        member whose digital block raises (say H1 <= 0) fails alone, with the
+        block's message, and the others stay bound.
+        """
         t = self.times[k]
         measured = None
         if self.sensor is not None:
             measured = self.sensor.measure(members, k, X[self.plant_x], self.Ts)
-        u_ext = np.zeros((self.loop.sys.ninputs, X.shape[1]))
-        held, u_all, y = self.digital.sample(k, t, X, u_ext, measured)
+        ok = np.ones(members.size, bool)
+        try:
+            held, u_all, y = self._digital(k, t, X, measured)
+        except (ValueError, ArithmeticError):
+            for i in range(members.size):        # which member raised: each on its own
+                self.bind(members[i:i + 1])
+                try:
+                    self._digital(k[i:i + 1], t[i:i + 1], X[:, i:i + 1],
+                                  None if measured is None else [m[i:i + 1] for m in measured])
+                except (ValueError, ArithmeticError) as exc:
+                    ok[i] = False
+                    self.errors[members[i]] = (str(exc).splitlines()[0] if str(exc)
+                                               else type(exc).__name__)
+            self.bind(members[ok])
+            if not ok.any():
+                return {}, ok
+            X_ok = X[:, ok]
+            held, u_all, y = self._digital(k[ok], t[ok], X_ok,
+                                           None if measured is None else [m[ok] for m in measured])
+            members, k, t, X_all, X = members[ok], k[ok], t[ok], X, X_ok
         self.outputs[:, members, k] = self.loop.sys.output_map @ np.concatenate([y[:-1], u_all])
         self.states[:, members, k] = X
         self.digital.advance(t, X, u_all, self.Ts)     # forward Euler on the digital states
-        return held
+        if not ok.all():
+            X_all[:, ok] = X
+        return held, ok
+
+    def _digital(self, k, t, X, measured):
+        u_ext = np.zeros((self.loop.sys.ninputs, X.shape[1]))
+        return self.digital.sample(k, t, X, u_ext, measured)
 
     def start(self, t, X, Y, end):
         """The derivative at the start of an interval, and ``solve_ivp``'s initial step."""
@@ -263,11 +293,16 @@ class _Run:
         live = np.arange(n)
         k = np.zeros(n, int)
         narrow = self.bind(live)
-        held = self.sample(live, k, X)
-        Y = self.part.hold(held, n)
-        t = np.zeros(n)
+        held, ok = self.sample(live, k, X)
+        if not ok.all():
+            live, k, X = live[ok], k[ok], X[:, ok]
+            narrow = self.bind(live)
+            if not live.size:
+                return
+        Y = self.part.hold(held, live.size)
+        t = np.zeros(live.size)
         F, h = self.start(t, X, Y, self.times[k + 1])
-        rejected = np.zeros(n, bool)
+        rejected = np.zeros(live.size, bool)
         K = np.empty((_STAGES + 1, *X.shape))
         while live.size:
             end = self.times[k + 1]
@@ -294,13 +329,16 @@ class _Run:
             for i in np.flatnonzero(failed):
                 self.errors[live[i]] = (f"step size fell below {self.h_min:g} s at "
                                         f"t = {t[i]:.4g} s (error estimate {error[i]:.3g})")
+            dead = np.zeros(live.size, bool)
             if arrived.any():
                 idx = np.flatnonzero(arrived)
                 k[idx] += 1
                 self.bind(live[idx])            # the digital blocks of these members
                 X_sub = X[:, idx]
-                held = self.sample(live[idx], k[idx], X_sub)
+                held, ok = self.sample(live[idx], k[idx], X_sub)
                 X[:, idx] = X_sub
+                dead[idx[~ok]] = True
+                idx = idx[ok]
                 going = k[idx] < self.times.size - 1
                 if going.any():                 # their next interval starts afresh
                     j = idx[going]
@@ -312,7 +350,7 @@ class _Run:
                     F[:, j], h[j] = self.start(t[j], X[:, j], Y_sub, self.times[k[j] + 1])
                     rejected[j] = False
                 self.loop.use(narrow)
-            done = failed | (k >= self.times.size - 1)
+            done = failed | dead | (k >= self.times.size - 1)
             if done.any():
                 keep = ~done
                 live, k, t, h, X, F, Y, rejected = (live[keep], k[keep], t[keep], h[keep],

@@ -261,6 +261,24 @@ def test_a_failing_member_stops_alone():
     assert np.array_equal(batch.states[:, 0], healthy.states[:, 0])
 
 
+def test_a_member_whose_digital_law_is_undefined_fails_alone():
+    """F0 = 3000 N pulls the mass to where H1 = F1 - B1 v - K1 x <= 0: that member's PBC
+    raises as its single run does, and the others run on as if it had not been there."""
+    loop = paper_loop("pbcndo", "C2")
+    nominal = muscle_plant("C2").params["plant.F0"]
+    F0 = [nominal, 3000.0, nominal]
+    batch = simulate_sampled_batch(loop, {"plant.F0": F0}, T=1.0)
+    with pytest.raises(ValueError, match="H1") as single:
+        simulate_sampled(loop, T=1.0, params={"plant.F0": 3000.0})
+    assert batch.errors[0] is None and batch.errors[2] is None
+    assert batch.errors[1] == str(single.value).splitlines()[0]
+    healthy = simulate_sampled_batch(loop, {"plant.F0": [F0[0]]}, T=1.0)
+    assert np.array_equal(batch.states[:, 0], healthy.states[:, 0])
+    assert np.array_equal(batch.states[:, 2], healthy.states[:, 0])
+    failed_at = np.flatnonzero(np.isnan(batch.states[0, 1]))[0]
+    assert 0 < failed_at < batch.time.size - 1       # recorded until the sample that raised
+
+
 def test_batch_arguments_are_checked():
     loop = paper_loop("pbcndo", "C2")
     with pytest.raises(ValueError, match="sample period Ts must be a finite number > 0"):
