@@ -191,8 +191,9 @@ def run_sampled_members(loop, params, members, rig, T, *, isolate=True):
     T : float
         Simulated time [s].
     isolate : bool, default True
-        When a block raises for one plant (which stops a batch), rerun the
-        plants one by one so that only that plant fails; False: every plant fails.
+        The batch itself lets a plant whose digital block raises fail alone;
+        when anything else stops it, True bisects the plants to the ones that
+        raise, False fails every plant.
 
     Returns
     -------
@@ -282,10 +283,11 @@ def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, iso
     objective : mapping or pmctl.scoring.Objective, optional
         What a run scores; default :class:`~pmctl.scoring.Objective` ().
     isolate : bool, default True
-        When a block raises for one plant of a batch (H1 <= 0, say), rerun
-        the plants one by one so that only that plant fails; False: every
+        When a block raises for one plant of a continuous batch (H1 <= 0,
+        say), bisect the plants so that only that plant fails; False: every
         plant of the batch fails (what :func:`~pmctl.tuning.tune` uses, as one
-        failed plant rejects a candidate anyway).
+        failed plant rejects a candidate anyway). On a sampled rig the batch
+        lets such a plant fail alone either way.
 
     Returns
     -------

@@ -68,7 +68,7 @@ def test_the_check_command_reproduces_its_committed_entry(tmp_path):
     assert words[:2] == ["pmctl", "tune"]
     assert words[-2:] == ["--out", COMMITTED]
     out = tmp_path / "gains.json"
-    assert main([*words[2:-2], "--out", str(out)]) == 0
+    assert main([*words[1:-2], "--out", str(out)]) == 0
     again = json.loads(out.read_text())["entries"]["check"]
     for key in ("gains", "score", "fastest_pole", "max_pressure_rate"):
         assert again[key] == pytest.approx(committed[key], rel=1e-9), key

@@ -104,7 +104,7 @@ def test_figures_command_rejects_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         main(["figures", "--out", str(tmp_path), "--only", "1,5"])
     assert stop.value.code == 2
-    assert "figure numbers from 2 to 14" in capsys.readouterr().err
+    assert "figure numbers from 2 to 17" in capsys.readouterr().err
     assert main(["figures", "--out", str(tmp_path), "--only", "2", "--t-end", "-1"]) == 2
 
 

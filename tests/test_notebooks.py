@@ -7,6 +7,9 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+#: Smaller runs of the notebooks whose full run takes minutes; the docs build (in CI too)
+#: executes them in full, with the claim checks that only hold there.
+QUICK = {"11_fair_comparison": {"PMCTL_STUDY_PLANTS": "20", "PMCTL_T_END": "4"}}
 
 
 def test_notebooks_are_found_and_stored_without_outputs():
@@ -21,7 +24,9 @@ def test_notebooks_are_found_and_stored_without_outputs():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path):
+def test_notebook_executes(path, monkeypatch):
+    for name, value in QUICK.get(path.stem, {}).items():
+        monkeypatch.setenv(name, value)          # the kernel inherits the environment
     nb = nbformat.read(path, as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3",
                    resources={"metadata": {"path": str(path.parent)}}).execute()

@@ -141,8 +141,10 @@ def test_a_sampled_plant_whose_controller_raises_fails_alone():
     assert "H1" in alone.failures[1]
     # the exact nominal model without friction: the sampled law errs only by its hold
     assert np.isfinite(alone.score[[0, 2]]).all()
+    # the sampled batch lets the plant fail alone whatever isolate says
     together = evaluate(loop, {}, rig=rig, plants=plants, objective={"T": 1.0}, isolate=False)
-    assert np.isnan(together.score).all()
+    assert together.failures == alone.failures
+    assert together.score[[0, 2]] == pytest.approx(alone.score[[0, 2]], rel=1e-15)
 
 
 def test_plant_set_draws_every_coefficient_and_statistics():

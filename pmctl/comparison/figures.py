@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
 from ..figures import FigureResult
 from .designs import DESIGNS
@@ -28,6 +29,7 @@ __all__ = ["COMPARISON_FIGURES", "best_designs", "fig15", "fig16", "fig17"]
 
 _RIGS = {"ideal": "ideal rig", "realistic": "realistic rig (valve, sampling, sensor)"}
 _COLOURS = dict(zip(DESIGNS, ("C0", "C1", "C2", "C3", "C4", "C5"), strict=True))
+_TOP = 200.0         # mm: where Fig. 15 draws a statistic that failed plants make infinite
 
 
 def _rows(figure, scores, n):
@@ -96,6 +98,14 @@ def fig15(*, T=10.0, n=SCORING_PLANTS["n"]):
                             fmt=marker, color=_COLOURS[name], capsize=3,
                             label=("median" if stat == "median" else "95th percentile")
                             if k == 0 else None)
+                if not np.isfinite(est):     # failed plants decide it: drawn at the top
+                    ax.plot(k + offset, _TOP, marker, color=_COLOURS[name], mfc="none")
+            failed = sum(f is not None for f in s.failures)
+            if failed:
+                ax.annotate(f"{failed} of {len(s.failures)}\nfailed", (k, _TOP),
+                            xytext=(0, -14), textcoords="offset points", ha="center",
+                            va="top", fontsize=7, color=_COLOURS[name])
+        ax.axhline(_TOP, color="0.6", lw=0.6, ls="--")
         ax.set_xticks(range(len(DESIGNS)), [d.label.replace(" (", "\n(") for d in
                                             DESIGNS.values()], fontsize=7)
         ax.set_yscale("log")
@@ -104,8 +114,9 @@ def fig15(*, T=10.0, n=SCORING_PLANTS["n"]):
     axes[0].set_ylabel(f"RMS tracking error over {T:g} s [mm]")
     axes[0].legend(fontsize=8)
     fig.suptitle(f"Fig. 15: six designs tuned by one procedure, scored on {n} fresh plants "
-                 f"(+/-10 %)\nbars: 95 % bootstrap intervals ({BOOTSTRAP_RESAMPLES} resamples); "
-                 "realistic rig: 30 ms valve, 10 ms sampling, 10 um steps, 30 um noise",
+                 f"(+/-10 %); realistic rig: 30 ms valve, 10 ms sampling, 10 um steps, 30 um "
+                 f"noise\nbars: 95 % bootstrap intervals ({BOOTSTRAP_RESAMPLES} resamples); open "
+                 "marks on the dashed line: infinite, because plants whose run failed decide it",
                  fontsize=9)
     return FigureResult(fig, _rows("fig15", scores, n))
 
@@ -155,6 +166,10 @@ def fig16(*, T=10.0, n=SCORING_PLANTS["n"]):
                 lw=0.8, label=f"Pareto front, {rig} rig")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):        # 1-2-5 labels, none on the minor ticks
+        axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(FormatStrFormatter("%g"))
+        axis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("median RMS pressure rate [MPa/s]")
     ax.set_ylabel("median RMS tracking error [mm]")
     ax.grid(True, which="both", alpha=0.3)
