@@ -6,15 +6,15 @@ what the bandwidth cap of :func:`~pmctl.tuning.tune` looks at.
 
 Runs: an ideal rig with one plant is one :func:`~pmctl.simulate` run; with
 several plants one stacked :func:`~pmctl.batch.simulate_batch` run (members
-within about 4e-7 m of their single runs). A sampled rig runs
-:func:`~pmctl.sampled.simulate_sampled` once per plant
-(:func:`run_sampled_members`), each plant with its own sensor seed
-``sensor_seed + i``.
+within about 4e-7 m of their single runs). A sampled rig runs all plants as
+one :func:`~pmctl.sampled.simulate_sampled_batch` (:func:`run_sampled_members`),
+each plant with its own sensor seed ``sensor_seed + i``: every plant within
+1e-9 m of its own :func:`~pmctl.sampled.simulate_sampled` run at every sample.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control as ct
 import numpy as np
@@ -24,12 +24,13 @@ from .loops import CONTROLLERS, closed_loop, controller_blocks
 from .metrics import metric_arrays, window
 from .plant import muscle_plant
 from .reference import reference as reference_block
-from .sampled import position_sensor, simulate_sampled
+from .sampled import position_sensor, simulate_sampled_batch
 from .scoring import Objective, as_objective, as_plants, as_rig
 from .simulate import rest_state, signal, simulate
 from .valve import pressure_valve
 
-__all__ = ["X_OP", "PlantScores", "evaluate", "loop_poles", "rig_loop", "run_sampled_members"]
+__all__ = ["X_OP", "PlantScores", "evaluate", "loop_poles", "rig_loop", "run_plants",
+           "run_sampled_members"]
 
 #: Operating point of the linearisation [m]: the centre of eq. 54.
 X_OP = 0.023
@@ -116,23 +117,31 @@ def _limits(loop, rig):
                                                       ("P_max", rig.P_max))}
 
 
-def _stack(runs):
-    """(t, e (n, nt), P (n, nt), failures) from per-plant runs (t, e, P, failure)."""
-    t = next((run[0] for run in runs if run[0] is not None), None)
-    failures = [run[3] for run in runs]
+def _stack(parts):
+    """(t, e (n, nt), P (n, nt), failures) from runs of consecutive plants, each such a tuple."""
+    t = next((part[0] for part in parts if part[0] is not None), None)
+    failures = [f for part in parts for f in part[3]]
     if t is None:
         return None, None, None, failures
-    nan = np.full(t.size, np.nan)
-    return (t, np.vstack([nan if run[1] is None else run[1] for run in runs]),
-            np.vstack([nan if run[2] is None else run[2] for run in runs]), failures)
+    return (t, np.vstack([_rows(part[1], len(part[3]), t.size) for part in parts]),
+            np.vstack([_rows(part[2], len(part[3]), t.size) for part in parts]), failures)
+
+
+def _rows(values, n, nt):
+    """The (n, nt) values of a run of n plants, NaN if it failed (None)."""
+    return np.full((n, nt), np.nan) if values is None else values
+
+
+def _halves(members):
+    """The plants' overrides split into the first half and the rest, and the split index."""
+    n = len(next(iter(members.values())))
+    half = n // 2
+    return ({k: v[:half] for k, v in members.items()},
+            {k: v[half:] for k, v in members.items()}, half)
 
 
 def _first_line(exc):
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-
-
-def _member(members, i):
-    return {k: v[i:i + 1] for k, v in members.items()}
 
 
 def _continuous(loop, params, members, T, isolate):
@@ -152,17 +161,22 @@ def _continuous(loop, params, members, T, isolate):
     except (ValueError, ArithmeticError) as exc:
         if not isolate:
             return None, None, None, [_first_line(exc)] * n
-        # a block raised (H1 <= 0 in some plant): run the plants one by one to find which
-        runs = [_continuous(loop, params, _member(members, i), T, isolate) for i in range(n)]
-        return _stack([(r[0], None if r[1] is None else r[1][0],
-                        None if r[2] is None else r[2][0], r[3][0]) for r in runs])
+        # a block raised (H1 <= 0 in some plant): bisect to find which, so that k bad
+        # plants of n cost about 2 k log2(n) smaller batches, not n single runs
+        first, rest, _ = _halves(members)
+        return _stack([_continuous(loop, params, first, T, isolate),
+                       _continuous(loop, params, rest, T, isolate)])
     return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
 
 
-def run_sampled_members(loop, params, members, rig, T):
-    """Run every plant on a sampled rig, one :func:`~pmctl.sampled.simulate_sampled` run each.
+def run_sampled_members(loop, params, members, rig, T, *, isolate=True):
+    """Run every plant on a sampled rig, all in one :func:`~pmctl.sampled.simulate_sampled_batch`.
 
-    The one place that runs sampled plants, so that a sampled batch can replace the loop.
+    The one place that runs sampled plants. Plant i reads the sensor noise of
+    seed ``rig.sensor_seed + i``, so it is the plant's own
+    :func:`~pmctl.sampled.simulate_sampled` run with
+    ``position_sensor(..., seed=rig.sensor_seed + i)`` (within 1e-9 m at every
+    sample), whatever the other plants of the batch are.
 
     Parameters
     ----------
@@ -176,6 +190,10 @@ def run_sampled_members(loop, params, members, rig, T):
         A sampled rig (``Ts`` given).
     T : float
         Simulated time [s].
+    isolate : bool, default True
+        The batch itself lets a plant whose digital block raises fail alone;
+        when anything else stops it, True bisects the plants to the ones that
+        raise, False fails every plant.
 
     Returns
     -------
@@ -188,19 +206,65 @@ def run_sampled_members(loop, params, members, rig, T):
         None for a plant that ran, else why it failed.
     """
     n = len(next(iter(members.values())))
-    runs = []
-    for i in range(n):
-        sensor = (position_sensor(rig.resolution, rig.noise, rig.velocity_tau,
-                                  seed=rig.sensor_seed + i) if rig.resolution or rig.noise
-                  else None)
-        try:
-            resp = simulate_sampled(loop, T=T, Ts=rig.Ts, sensor=sensor, params={
-                **params, **{k: float(v[i]) for k, v in members.items()}})
-        except (ValueError, ArithmeticError) as exc:
-            runs.append((None, None, None, _first_line(exc)))
-            continue
-        runs.append((resp.time, signal(resp, "e"), signal(resp, "P"), None))
-    return _stack(runs)
+    sensor = (position_sensor(rig.resolution, rig.noise, rig.velocity_tau, seed=rig.sensor_seed)
+              if rig.resolution or rig.noise else None)
+    seeds = rig.sensor_seed + np.arange(n)
+    try:
+        batch = simulate_sampled_batch(loop, {**params, **members}, T=T, Ts=rig.Ts,
+                                       sensor=sensor, seeds=seeds)
+    except (ValueError, ArithmeticError) as exc:
+        if not isolate or n == 1:
+            return None, None, None, [_first_line(exc)] * n
+        # bisect to the plants whose block raised; the second half keeps its own seeds
+        first, rest, half = _halves(members)
+        shifted = replace(rig, sensor_seed=rig.sensor_seed + half)
+        return _stack([run_sampled_members(loop, params, first, rig, T),
+                       run_sampled_members(loop, params, rest, shifted, T)])
+    return batch.time, batch.signal("e"), batch.signal("P"), list(batch.errors)
+
+
+def run_plants(loop, params, *, rig="ideal", plants="nominal", T=10.0, isolate=True):
+    """Error and pressure of every plant of a set on a rig: the runs :func:`evaluate` scores.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        The loop, from :func:`rig_loop` with the same ``rig`` and ``plants``.
+    params : mapping
+        Overrides shared by all plants; the rig's pressure limits are added.
+    rig : str, mapping or pmctl.scoring.Rig, default "ideal"
+        Where the loop runs.
+    plants : str, mapping or pmctl.scoring.PlantSet, default "nominal"
+        The plants.
+    T : float, default 10.0
+        Simulated time [s].
+    isolate : bool, default True
+        As for :func:`evaluate`.
+
+    Returns
+    -------
+    t : numpy.ndarray or None
+        Output times [s], shape (nt,) (every 10 ms, or the samples); None if
+        every plant failed.
+    e, P : numpy.ndarray or None
+        Tracking error [m] and muscle pressure [Pa], shape (n, nt), NaN rows
+        for failed plants.
+    failures : list
+        None for a plant that ran, else why it failed.
+
+    Examples
+    --------
+    >>> from pmctl.evaluation import rig_loop, run_plants
+    >>> t, e, P, failures = run_plants(rig_loop("pbcndo"), {}, T=0.5)
+    >>> e.shape, failures
+    ((1, 51), [None])
+    """
+    rig, plants = as_rig(rig), as_plants(plants)
+    params = {**_limits(loop, rig), **params}
+    members = plants.members()
+    if rig.sampled:
+        return run_sampled_members(loop, params, members, rig, T, isolate=isolate)
+    return _continuous(loop, params, members, T, isolate)
 
 
 def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, isolate=True):
@@ -219,10 +283,11 @@ def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, iso
     objective : mapping or pmctl.scoring.Objective, optional
         What a run scores; default :class:`~pmctl.scoring.Objective` ().
     isolate : bool, default True
-        When a block raises for one plant of a batch (H1 <= 0, say), rerun
-        the plants one by one so that only that plant fails; False: every
+        When a block raises for one plant of a continuous batch (H1 <= 0,
+        say), bisect the plants so that only that plant fails; False: every
         plant of the batch fails (what :func:`~pmctl.tuning.tune` uses, as one
-        failed plant rejects a candidate anyway).
+        failed plant rejects a candidate anyway). On a sampled rig the batch
+        lets such a plant fail alone either way.
 
     Returns
     -------
@@ -239,12 +304,8 @@ def evaluate(loop, params, *, rig="ideal", plants="nominal", objective=None, iso
     """
     rig, plants = as_rig(rig), as_plants(plants)
     objective = Objective() if objective is None else as_objective(objective)
-    params = {**_limits(loop, rig), **params}
-    members = plants.members()
-    if rig.sampled:
-        t, e, P, failures = run_sampled_members(loop, params, members, rig, objective.T)
-    else:
-        t, e, P, failures = _continuous(loop, params, members, objective.T, isolate)
+    t, e, P, failures = run_plants(loop, params, rig=rig, plants=plants, T=objective.T,
+                                   isolate=isolate)
     n = plants.n
     if t is None:
         nan = np.full(n, np.nan)

@@ -14,9 +14,10 @@ from pmctl import (
     muscle_plant,
     pid_controller,
     rest_state,
+    signal,
     simulate,
 )
-from pmctl.evaluation import evaluate, loop_poles, rig_loop
+from pmctl.evaluation import evaluate, loop_poles, rig_loop, run_sampled_members
 from pmctl.sampled import position_sensor, simulate_sampled
 from pmctl.scoring import Constraints, PlantSet, Rig
 from pmctl.tuning import HAND_TUNED_PID, pid_poles, tune, tune_pid
@@ -67,6 +68,20 @@ def test_bandwidth_cap_puts_the_optimum_on_the_cap():
     assert result.simulations == len(result.history) - len(capped)
 
 
+def test_result_is_the_evaluated_best_point_even_where_its_power_rounds_differently():
+    """Seed 19 ends on eta_gain = 10 ** x where the power of one number and of an array of
+    one differ in the last bit: the result is still the point that ran, feasible, with its
+    score."""
+    result = tune("pbc", {"pbc.eta_gain": (10.0, 1000.0)}, plants="nominal",
+                  objective={"T": 0.2}, constraints={"max_pole": None}, popsize=5, maxiter=0,
+                  seed=19)
+    ran = [h for h in result.history if h["params"] == result.gains]
+    assert len(ran) == 1
+    assert result.feasible
+    assert result.score == ran[0]["score"] == min(h["score"] for h in result.history)
+    assert result.plant_scores is not None
+
+
 def test_same_seed_same_history_and_pressure_rate_cap():
     kwargs = {"plants": "nominal", "objective": {"T": 0.3},
               "constraints": {"max_pole": None, "max_pressure_rate": 1.0}, "popsize": 5,
@@ -90,21 +105,46 @@ def test_weighted_objective_adds_the_rms_pressure_rate():
 
 
 def test_realistic_rig_scores_each_plant_on_its_own_sampled_run():
+    """One sampled batch for all plants; plant i is its own run with sensor seed 7 + i."""
     rig = Rig(valve_tau=0.03, Ts=0.01, resolution=1e-5, noise=30e-6, sensor_seed=7)
     plants = PlantSet(n=2, seed=3)
     result = tune("smc", {"smc.switching_gain": (5.0, 100.0)}, rig=rig, plants=plants,
                   objective={"T": 0.3}, constraints={"max_pole": 200.0}, popsize=5, maxiter=1)
     assert result.feasible
     assert result.plant_scores.score.shape == (2,)
-    # the same numbers from the building blocks, plant by plant
+    # the same numbers from the building blocks, plant by plant (the batch's members are
+    # within 1e-9 m of the one-run engine at every sample)
     loop = rig_loop("smc", rig, plants)
     members = plants.members()
+    t, e, _, failures = run_sampled_members(loop, result.params, members, rig, 0.3)
+    assert failures == [None, None]
     for i in range(2):
         params = {**{k: float(v[i]) for k, v in members.items()}, **result.params}
         resp = simulate_sampled(loop, T=0.3, Ts=0.01, params=params,
                                 sensor=position_sensor(1e-5, 30e-6, seed=7 + i))
-        assert result.plant_scores.error[i] == metrics(resp)["rms_error"]
+        assert t == pytest.approx(resp.time, abs=1e-15)
+        assert e[i] == pytest.approx(signal(resp, "e"), rel=0, abs=1e-9)
+        assert result.plant_scores.error[i] == pytest.approx(metrics(resp)["rms_error"], rel=0,
+                                                             abs=1e-9)
     assert result.score == pytest.approx(np.mean(result.plant_scores.score), rel=1e-15)
+
+
+def test_a_sampled_plant_whose_controller_raises_fails_alone():
+    rig = Rig(Ts=0.01)
+    plants = PlantSet(n=3, uncertainty=0.0, coulomb=0.0)
+    members = plants.members()
+    members["plant.F0"][1] = 3000.0        # pulls the mass to where the law's H1 <= 0
+    object.__setattr__(plants, "_members", members)
+    loop = rig_loop("pbc", rig, plants)
+    alone = evaluate(loop, {}, rig=rig, plants=plants, objective={"T": 1.0})
+    assert [f is None for f in alone.failures] == [True, False, True]
+    assert "H1" in alone.failures[1]
+    # the exact nominal model without friction: the sampled law errs only by its hold
+    assert np.isfinite(alone.score[[0, 2]]).all()
+    # the sampled batch lets the plant fail alone whatever isolate says
+    together = evaluate(loop, {}, rig=rig, plants=plants, objective={"T": 1.0}, isolate=False)
+    assert together.failures == alone.failures
+    assert together.score[[0, 2]] == pytest.approx(alone.score[[0, 2]], rel=1e-15)
 
 
 def test_plant_set_draws_every_coefficient_and_statistics():
