@@ -270,7 +270,8 @@ def test_a_member_whose_digital_law_is_undefined_fails_alone():
     batch = simulate_sampled_batch(loop, {"plant.F0": F0}, T=1.0)
     with pytest.raises(ValueError, match="H1") as single:
         simulate_sampled(loop, T=1.0, params={"plant.F0": 3000.0})
-    assert batch.errors[0] is None and batch.errors[2] is None
+    assert batch.errors[0] is None
+    assert batch.errors[2] is None
     assert batch.errors[1] == str(single.value).splitlines()[0]
     healthy = simulate_sampled_batch(loop, {"plant.F0": [F0[0]]}, T=1.0)
     assert np.array_equal(batch.states[:, 0], healthy.states[:, 0])
