@@ -190,8 +190,9 @@ def fig17(*, T=10.0, n=SCORING_PLANTS["n"], valve_taus=(0.0075, 0.015, 0.03, 0.0
         stability runs are one period of eq. 54 (4 s, or T if shorter).
     n : int, default 200
         Fresh scoring plants of that scoring.
-    valve_taus, periods : sequence of float
-        The grid [s]: valve time constants and sample periods.
+    valve_taus, periods : tuple of float, optional
+        The grid [s]: valve time constants and sample periods (default as
+        :func:`~pmctl.comparison.stability_region`).
 
     Returns
     -------

@@ -291,10 +291,11 @@ def stability_region(name, *, valve_taus=(0.0075, 0.015, 0.03, 0.06, 0.12),
     ----------
     name : str
         A key of :data:`~pmctl.comparison.DESIGNS`.
-    valve_taus : sequence of float, default 7.5 to 120 ms
-        Valve time constants [s], > 0.
-    periods : sequence of float, default 2.5 to 40 ms
-        Sample periods [s] of controller and observer, > 0.
+    valve_taus : tuple of float, optional
+        Valve time constants [s], > 0; default 7.5, 15, 30, 60 and 120 ms.
+    periods : tuple of float, optional
+        Sample periods [s] of controller and observer, > 0; default 2.5, 5,
+        10, 20 and 40 ms.
     T : float, default 4.0
         Simulated time [s] (one period of eq. 54).
     path : str or Path, optional
