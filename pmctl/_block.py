@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-__all__ = ["BlockInfo", "Bound", "check_params", "make_block", "subsystems"]
+__all__ = ["BlockInfo", "Bound", "check_params", "first_line", "make_block", "subsystems"]
 
 
 @dataclass(frozen=True)
@@ -215,3 +215,11 @@ def _unknown_message(sys, key) -> str:
         valid = (f"keys are '<block>.<parameter>' with blocks {', '.join(blocks)}" if blocks
                  else f"valid keys are {', '.join(sys.params) or 'none'}")
     return f"unknown parameter {key!r}{hint} for system {sys.name!r}; {valid}"
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message, or its type's name if it has none.
+
+    Why a member of a batch failed, as batches and scores report it.
+    """
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 import control as ct
 import numpy as np
 
+from ._block import first_line
 from .friction import friction
 from .loops import CONTROLLERS, closed_loop, controller_blocks
 from .metrics import metric_arrays, window
@@ -140,10 +141,6 @@ def _halves(members):
             {k: v[half:] for k, v in members.items()}, half)
 
 
-def _first_line(exc):
-    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-
-
 def _continuous(loop, params, members, T, isolate):
     """(t, e (n, nt), P (n, nt), failures) on a continuous rig: one run, or one batch."""
     from .batch import simulate_batch  # noqa: PLC0415 - keeps the import of pmctl light
@@ -154,13 +151,13 @@ def _continuous(loop, params, members, T, isolate):
             resp = simulate(loop, T=T, params={**params, **{k: float(v[0])
                                                             for k, v in members.items()}})
         except (ValueError, ArithmeticError) as exc:
-            return None, None, None, [_first_line(exc)]
+            return None, None, None, [first_line(exc)]
         return (resp.time, signal(resp, "e")[None], signal(resp, "P")[None], [None])
     try:
         batch = simulate_batch(loop, {**params, **members}, T=T)
     except (ValueError, ArithmeticError) as exc:
         if not isolate:
-            return None, None, None, [_first_line(exc)] * n
+            return None, None, None, [first_line(exc)] * n
         # a block raised (H1 <= 0 in some plant): bisect to find which, so that k bad
         # plants of n cost about 2 k log2(n) smaller batches, not n single runs
         first, rest, _ = _halves(members)
@@ -214,7 +211,7 @@ def run_sampled_members(loop, params, members, rig, T, *, isolate=True):
                                        sensor=sensor, seeds=seeds)
     except (ValueError, ArithmeticError) as exc:
         if not isolate or n == 1:
-            return None, None, None, [_first_line(exc)] * n
+            return None, None, None, [first_line(exc)] * n
         # bisect to the plants whose block raised; the second half keeps its own seeds
         first, rest, half = _halves(members)
         shifted = replace(rig, sensor_seed=rig.sensor_seed + half)

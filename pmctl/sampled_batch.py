@@ -30,7 +30,7 @@ import math
 import numpy as np
 from scipy.integrate import DOP853
 
-from ._block import check_params
+from ._block import check_params, first_line
 from ._sampled_loop import DigitalBlocks, digital_names, plant_x_index
 from .batch import BatchResponse, _member_params
 from .engine import CompiledLoop
@@ -236,40 +236,51 @@ class _Run:
         member whose digital block raises (say H1 <= 0) fails alone, with the
         block's message, and the others stay bound.
         """
-        t = self.times[k]
         measured = None
         if self.sensor is not None:
             measured = self.sensor.measure(members, k, X[self.plant_x], self.Ts)
-        ok = np.ones(members.size, bool)
         try:
-            held, u_all, y = self._digital(k, t, X, measured)
+            return self._pass(members, k, X, *self._outputs(k, X, measured)), np.ones(
+                members.size, bool)
         except (ValueError, ArithmeticError):
-            for i in range(members.size):        # which member raised: each on its own
-                self.bind(members[i:i + 1])
-                try:
-                    self._digital(k[i:i + 1], t[i:i + 1], X[:, i:i + 1],
-                                  None if measured is None else [m[i:i + 1] for m in measured])
-                except (ValueError, ArithmeticError) as exc:
-                    ok[i] = False
-                    self.errors[members[i]] = (str(exc).splitlines()[0] if str(exc)
-                                               else type(exc).__name__)
-            self.bind(members[ok])
-            if not ok.any():
-                return {}, ok
-            X_ok = X[:, ok]
-            held, u_all, y = self._digital(k[ok], t[ok], X_ok,
-                                           None if measured is None else [m[ok] for m in measured])
-            members, k, t, X_all, X = members[ok], k[ok], t[ok], X, X_ok
-        self.outputs[:, members, k] = self.loop.sys.output_map @ np.concatenate([y[:-1], u_all])
-        self.states[:, members, k] = X
-        self.digital.advance(t, X, u_all, self.Ts)     # forward Euler on the digital states
-        if not ok.all():
-            X_all[:, ok] = X
+            ok = self._members_that_run(members, k, X, measured)
+        self.bind(members[ok])
+        if not ok.any():
+            return {}, ok
+        X_ok = X[:, ok]
+        held = self._pass(members[ok], k[ok], X_ok, *self._outputs(
+            k[ok], X_ok, None if measured is None else [m[ok] for m in measured]))
+        X[:, ok] = X_ok
         return held, ok
 
-    def _digital(self, k, t, X, measured):
+    def _outputs(self, k, X, measured):
+        """Held outputs, all inputs and all outputs of the digital blocks' sample pass."""
         u_ext = np.zeros((self.loop.sys.ninputs, X.shape[1]))
-        return self.digital.sample(k, t, X, u_ext, measured)
+        return self.digital.sample(k, self.times[k], X, u_ext, measured)
+
+    def _pass(self, members, k, X, held, u_all, y):
+        """Record the members' samples and advance their digital states (X in place)."""
+        self.outputs[:, members, k] = self.loop.sys.output_map @ np.concatenate([y[:-1], u_all])
+        self.states[:, members, k] = X
+        self.digital.advance(self.times[k], X, u_all, self.Ts)  # forward Euler, digital states
+        return held
+
+    def _members_that_run(self, members, k, X, measured):
+        """Mask of the members whose digital blocks evaluate, each tried on its own.
+
+        A member whose blocks raise gets the first line of the message as its error.
+        """
+        ok = np.ones(members.size, bool)
+        for i in range(members.size):
+            one = slice(i, i + 1)
+            self.bind(members[one])
+            try:
+                self._outputs(k[one], X[:, one],
+                              None if measured is None else [m[one] for m in measured])
+            except (ValueError, ArithmeticError) as exc:
+                ok[i] = False
+                self.errors[members[i]] = first_line(exc)
+        return ok
 
     def start(self, t, X, Y, end):
         """The derivative at the start of an interval, and ``solve_ivp``'s initial step."""
