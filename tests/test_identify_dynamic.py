@@ -29,6 +29,8 @@ from pmctl.identify import (
     synthetic_record,
     synthetic_static,
 )
+from pmctl.identify._output_error import _input_noise
+from pmctl.identify.dynamic import _lowpass
 
 DAMPING = ("B0i", "B1i", "B0d", "B1d")
 NO_DAMPING = dict.fromkeys(DAMPING, 0.0)
@@ -125,6 +127,31 @@ def test_plot_and_bad_arguments():
         fit_dynamic(uneven, M=3.0, static="C", free=("B0i",))
     with pytest.raises(ValueError, match="the spring law is one line"):
         fit_dynamic(record, M=3.0, static=MUSCLES[1][1], free=("Kn0",))
+    with pytest.raises(ValueError, match="realisations must be an integer >= 10, got 5"):
+        fit_dynamic(record, M=3.0, static="C", free=("B0i",), realisations=5)
+
+
+def test_pressure_noise_moves_the_estimates_as_the_covariance_propagates_it():
+    # The pressure-noise part of the covariance is E[d d^T] over realisations of
+    # d = -(J^T J)^-1 J^T dr, dr the residual's change under filtered noise. That is right
+    # only if the estimates respond to the noise linearly; a refit on a record with one such
+    # noise added is how they really respond.
+    sigma, seed = 1e3, 7
+    base = [measurement_noise(r, {"x": 10e-6}, seed=i) for i, r in enumerate(records(-1))]
+    fit0 = fit_dynamic(base, M=[3.0, 6.0], static="C", pressure_noise=sigma)
+    rng = np.random.default_rng(seed)          # the draws of _input_noise with 1 realisation
+    noisy = [{**r, "P": r["P"] + rng.normal(0.0, sigma, r["P"].size)} for r in base]
+    fit1 = fit_dynamic(noisy, M=[3.0, 6.0], static="C", pressure_noise=None)
+    problem, solution = fit0._problem, fit0._solution
+    dr = _input_noise(problem, solution, [sigma, sigma],
+                      lambda n, t: _lowpass(n, t, fit0.pressure_cutoff), 1, seed)[:, 0]
+    predicted = -np.linalg.lstsq(solution.jacobian, dr, rcond=None)[0][:len(DAMPING)]
+    moved = np.array([fit1.coeffs[k] - fit0.coeffs[k] for k in DAMPING])
+    stderr = np.array([fit0.stderr[k] for k in DAMPING])     # pressure noise included
+    largest = np.max(np.abs(moved / stderr))
+    assert largest > 0.5                                       # the noise does move them
+    # equal to first order: what is left is second order, a per cent or so of the move
+    np.testing.assert_allclose(moved / stderr, predicted / stderr, atol=0.05 * largest)
 
 
 @pytest.mark.slow

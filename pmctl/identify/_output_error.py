@@ -311,7 +311,7 @@ def _input_noise(problem, solution, noise, smooth, realisations, seed):
     return np.vstack([np.array(dx).T, np.zeros((n_static, realisations))])
 
 
-def covariance(problem, solution, *, noise, smooth, realisations=100, seed=0, fixed=None):
+def covariance(problem, solution, *, noise, smooth, realisations=400, seed=0, fixed=None):
     """Covariance of all parameters of ``solution`` (coefficients, then initial states).
 
     ``noise`` is each record's pressure-noise standard deviation [Pa] (0: none),

@@ -33,7 +33,15 @@ since the filter cannot know the pressure beyond the record's ends.
 
 What the filter leaves of the noise, below the cutoff, still moves the model:
 its effect on the estimates is propagated from noise realisations of the
-measured level (``pressure_noise``) into their covariance.
+measured level (``pressure_noise``) into their covariance. The estimates move
+with the noise linearly (a refit on a record with a given noise moves them by
+the propagated amount to two digits), so the covariance is right up to the
+Monte Carlo error of a variance estimated from R realisations: its square
+root, the standard error, is off by about 1 / sqrt(2 R) relative. This part
+dominates the intervals of a joint fit, and at R = 100 an unlucky set of
+realisations left the spring coefficients' standard errors 13 % short on every
+fit (the seed is fixed, so the error is the same on every fit); the default of
+400 keeps it near 3.5 %.
 """
 
 from __future__ import annotations
@@ -130,6 +138,7 @@ class DynamicFit:
     simulations: int
     x_fitted: list = field(repr=False)
     _problem: Problem = field(init=False, repr=False, default=None)
+    _solution: object = field(init=False, repr=False, default=None)
 
     @property
     def stderr(self) -> dict:
@@ -312,7 +321,7 @@ def _ties(base, free):
 
 def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=None, bounds=None,
                 damping="velocity", v_blend=1e-3, pressure_cutoff="auto", pressure_noise="auto",
-                realisations=100, seed=0, max_step=2e-3, columns=None, units=None):
+                realisations=400, seed=0, max_step=2e-3, columns=None, units=None):
     """Fit coefficients of eq. 12-16 to records of pressure and contraction with a mass.
 
     Parameters
@@ -348,8 +357,10 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
         effect on the estimates is added to their covariance (module notes);
         "auto": estimated from the upper half of the spectrum of what the
         filter removes (none without a filter); None: not accounted for.
-    realisations : int, default 100
-        Noise realisations for that covariance.
+    realisations : int, default 400
+        Noise realisations for that covariance (>= 10). The standard errors
+        then carry a Monte Carlo error of about 1 / sqrt(2 realisations)
+        relative, 3.5 % at 400 (module notes).
     seed : int, default 0
         Seed of the noise realisations.
     max_step : float, default 2e-3
@@ -389,6 +400,9 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     (52.08, -3.19)
     """
     check_damping(damping, pressure_rate=True)
+    if isinstance(realisations, bool) or not isinstance(realisations, (int, np.integer)) \
+            or realisations < 10:
+        raise ValueError(f"realisations must be an integer >= 10, got {realisations!r}")
     records = [records] if not isinstance(records, (list, tuple)) else list(records)
     if not records:
         raise ValueError("fit_dynamic needs at least one record")
@@ -457,6 +471,7 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     result = DynamicFit(coeffs, est, rms_all, tuple(rms), states, pressure_cutoff,
                         tuple(noise), solution.runs, fitted)
     object.__setattr__(result, "_problem", problem)
+    object.__setattr__(result, "_solution", solution)
     return result
 
 
