@@ -47,7 +47,7 @@ from pmctl.identify import (
 )
 
 
-def study(index, reps):
+def study(index, reps, first=0):
     name, coeffs, spring, mass = MUSCLES[index]
     kw = {"T": 20.0, "dt": 1e-3, "bandwidth": 0.2, "settle": 0.5}
     band = (100e3, 600e3)
@@ -58,7 +58,7 @@ def study(index, reps):
     free = [k for k in COEFFICIENT_KEYS if not (spring == "one-range" and k in ("Kn0", "Kn1"))]
     static_hits, dynamic_hits = dict.fromkeys(STATIC_KEYS, 0), dict.fromkeys(free, 0)
     z, predictions, seconds, warned = [], [], [], 0
-    for seed in range(reps):
+    for seed in range(first, first + reps):
         start = time.perf_counter()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -81,6 +81,10 @@ def study(index, reps):
     worst_static = min(static_hits, key=static_hits.get)
     worst_dynamic = min(dynamic_hits, key=dynamic_hits.get)
     rms_z = np.sqrt(np.mean(np.square(z), axis=0))
+    print(f"{name}, inside its 95 % interval of {reps}: static "
+          + ", ".join(f"{k} {v}" for k, v in static_hits.items()) + "; joint dynamic "
+          + ", ".join(f"{k} {v}" for k, v in dynamic_hits.items()) + "; RMS z "
+          + ", ".join(f"{k} {v:.2f}" for k, v in zip(free, rms_z, strict=True)), flush=True)
     return {"muscle": name, "spring": spring, "mass": mass,
             "static": f"{static_hits[worst_static]}/{reps} ({worst_static})",
             "dynamic": f"{dynamic_hits[worst_dynamic]}/{reps} ({worst_dynamic})",
@@ -93,11 +97,13 @@ def study(index, reps):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=20)
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="seed of the first repetition (default 0)")
     parser.add_argument("--muscles", type=int, nargs="+", default=list(range(len(MUSCLES))),
                         help="indices into MUSCLES (default all)")
     parser.add_argument("--out", type=Path, default=None, help="Markdown table to write")
     args = parser.parse_args()
-    rows = [study(i, args.reps) for i in args.muscles]
+    rows = [study(i, args.reps, args.first_seed) for i in args.muscles]
     lines = ["| muscle | spring | mass M [kg] | static: worst coefficient inside its 95 % "
              "interval | joint dynamic fit: worst inside | RMS of error / stderr | held-out "
              "RMS, median / worst [um] | fit time, median [s] | runs with a warning |",

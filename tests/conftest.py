@@ -76,6 +76,19 @@ def count_example():
     HYPOTHESIS_EXAMPLES["run"] += 1
 
 
+def pytest_sessionfinish(session):
+    """On a pytest-xdist worker, hand the count to the controller."""
+    output = getattr(session.config, "workeroutput", None)
+    if output is not None:
+        output["hypothesis_examples"] = HYPOTHESIS_EXAMPLES["run"]
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """On the pytest-xdist controller, add up what each worker ran."""
+    HYPOTHESIS_EXAMPLES["run"] += getattr(node, "workeroutput", {}).get("hypothesis_examples", 0)
+
+
 def pytest_terminal_summary(terminalreporter):
     if HYPOTHESIS_EXAMPLES["run"]:
         profile = "ci" if IN_CI else "default"
