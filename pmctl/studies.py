@@ -25,6 +25,7 @@ import os
 import numpy as np
 from matplotlib.figure import Figure
 
+from ._block import first_line
 from ._progress import progress as progress_bar
 from .batch import batch_metrics, simulate_batch
 from .coefficients import COEFFICIENT_KEYS, TABLE1
@@ -91,7 +92,7 @@ def _rows_of(loop, params, index, T, t_from):
         batch = simulate_batch(loop, params, T=T)
     except (ValueError, ArithmeticError) as exc:
         if len(index) == 1:
-            return [{"member": int(index[0]), "error": str(exc).splitlines()[0]}]
+            return [{"member": int(index[0]), "error": first_line(exc)}]
         half = len(index) // 2
         return (_rows_of(loop, {k: v[:half] for k, v in params.items()}, index[:half], T, t_from)
                 + _rows_of(loop, {k: v[half:] for k, v in params.items()}, index[half:], T,

@@ -311,11 +311,13 @@ def _input_noise(problem, solution, noise, smooth, realisations, seed):
     return np.vstack([np.array(dx).T, np.zeros((n_static, realisations))])
 
 
-def covariance(problem, solution, *, noise, smooth, realisations=400, seed=0, fixed=None):
+def covariance(problem, solution, *, noise, smooth, realisations, seed, fixed=None):
     """Covariance of all parameters of ``solution`` (coefficients, then initial states).
 
     ``noise`` is each record's pressure-noise standard deviation [Pa] (0: none),
-    ``smooth(values, t)`` the fit's pressure filter; ``fixed`` = (keys, C) gives
+    ``smooth(values, t)`` the fit's pressure filter, ``realisations`` and ``seed``
+    the number and seed of its noise realisations (their defaults are
+    :func:`~pmctl.identify.fit_dynamic`'s); ``fixed`` = (keys, C) gives
     coefficients held fixed with their covariance C.
     """
     J = solution.jacobian
