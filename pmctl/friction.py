@@ -70,7 +70,7 @@ def friction(coulomb=10.0, viscous=0.0, *, v_s=1e-3, name="friction"):
     -11.0
     """
     info = BlockInfo(
-        name=name, role="disturbance",
+        name=name, role="disturbance", options={"law": "friction"},
         bounds={
             "coulomb": Bound("Coulomb friction", "N", lower=0.0),
             "viscous": Bound("viscous friction coefficient", "N s/m", lower=0.0),

@@ -112,7 +112,8 @@ def muscle_plant(coeffs="C", *, M=3.0, g=9.81, damping="velocity", v_blend=1e-3,
         relations=coefficient_relations,
         rest_state=lambda op, local: [op["x"], op["v"]],
         feedthrough=False,
-        options={"pressure_range": identified_pressure_range(coeffs)},
+        options={"law": "muscle_plant", "damping": damping,
+                 "pressure_range": identified_pressure_range(coeffs)},
     )
 
     def updfcn(t, state, u, params):

@@ -35,9 +35,10 @@ from .sampled_fast import simulate_sampled_fast
 __all__ = ["SAMPLED_ENGINES", "PositionSensor", "position_sensor", "simulate_sampled",
            "simulate_sampled_batch"]
 
-#: Engines of :func:`simulate_sampled`: only the continuous blocks between samples, or
-#: today's whole-loop evaluation (the reference the tests compare with).
-SAMPLED_ENGINES = ("fast", "reference")
+#: Engines of :func:`simulate_sampled`: only the continuous blocks between samples
+#: (compiled where they can be, or in Python), or the whole-loop evaluation (the
+#: reference the tests compare with).
+SAMPLED_ENGINES = ("fast", "python", "reference")
 
 
 @dataclass
@@ -130,7 +131,7 @@ def position_sensor(resolution=1e-5, noise=0.0, velocity_tau=0.005, seed=0):
 
 
 def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None, params=None,
-                     method="LSODA", rtol=1e-10, atol=1e-12, engine="fast"):
+                     method=None, rtol=1e-10, atol=1e-12, engine="fast"):
     """Simulate a loop with its controller and observer sampled every ``Ts`` (zero-order hold).
 
     Parameters
@@ -154,16 +155,22 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
         Initial state; default :func:`~pmctl.rest_state`.
     params : mapping, optional
         Parameter overrides keyed like ``sys.params``.
-    method : str, default "LSODA"
-        ``solve_ivp`` method for the continuous blocks between samples.
+    method : str, optional
+        ``solve_ivp`` method for the continuous blocks between samples, with
+        the engines ``"python"`` and ``"reference"`` (and ``"fast"``, which
+        then runs as ``"python"``); default LSODA.
     rtol, atol : float, default 1e-10, 1e-12
-        Its tolerances.
-    engine : {"fast", "reference"}, default "fast"
-        ``"fast"`` evaluates only the continuous blocks between samples and
-        runs LSODA in one compiled call per interval
-        (:func:`pmctl.sampled_fast.simulate_sampled_fast`); ``"reference"``
-        evaluates the whole loop and steps ``solve_ivp`` from Python. Both
-        give the same samples.
+        Tolerances between samples.
+    engine : {"fast", "python", "reference"}, default "fast"
+        ``"fast"`` integrates only the continuous blocks between samples, as
+        compiled C with DOP853 (:mod:`pmctl.codegen.continuous`) when all of
+        them have a compiled form (plant, friction, valve) and a C compiler is
+        found, else as ``"python"``. ``"python"`` evaluates the same blocks in
+        Python and runs LSODA in one compiled call per interval;
+        ``"reference"`` evaluates the whole loop and steps ``solve_ivp`` from
+        Python. ``"python"`` gives the reference's samples to the last bit,
+        the compiled part within 1e-9 m of them on the paper's loops
+        (:func:`pmctl.sampled_fast.simulate_sampled_fast`).
 
     Returns
     -------
@@ -184,11 +191,14 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
     >>> resp.time.size
     101
     """
-    if check_choice("engine", engine, SAMPLED_ENGINES) == "fast":
+    engine = check_choice("engine", engine, SAMPLED_ENGINES)
+    if engine != "reference":
         return simulate_sampled_fast(sys, T, Ts=Ts, digital=digital, sensor=sensor, x0=x0,
-                                     params=params, method=method, rtol=rtol, atol=atol)
+                                     params=params, method=method, rtol=rtol, atol=atol,
+                                     compiled=False if engine == "python" else None)
     return run_sampled(sys, T, Ts, digital, sensor, x0, params,
-                       lambda loop, steps: _reference_interval(loop, steps, method, rtol, atol))
+                       lambda loop, steps: _reference_interval(loop, steps, method or "LSODA",
+                                                               rtol, atol))
 
 
 def _reference_interval(loop, digital_steps, method, rtol, atol):

@@ -99,7 +99,8 @@ def _combine(weights, K):
 
 def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor=None,
                            seeds=None, x0=None, rtol=SAMPLED_BATCH_DEFAULTS["rtol"],
-                           atol=SAMPLED_BATCH_DEFAULTS["atol"], max_step=None, h_min=1e-12):
+                           atol=SAMPLED_BATCH_DEFAULTS["atol"], max_step=None, h_min=1e-12,
+                           compiled=None, threads=1):
     r"""Simulate N members of a sampled-data loop together, each with its own parameters.
 
     Parameters
@@ -136,6 +137,14 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
         Largest step [s]; default none but the sample period.
     h_min : float, default 1e-12
         A member whose step falls below this [s] is stopped with an error.
+    compiled : bool, optional
+        True: the continuous part as compiled C (:mod:`pmctl.codegen.continuous`),
+        an error if it has no compiled form; False: in Python; default compiled
+        where it can be (its blocks are plant, friction and valve and a C
+        compiler is found). Both integrate with the same DOP853 steps.
+    threads : int, default 1
+        Threads the compiled part splits the members over (it runs without the
+        interpreter lock; the result does not depend on the number).
 
     Returns
     -------
@@ -207,9 +216,27 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
             raise ValueError(f"seeds must give one seed per member ({n}), got shape "
                              f"{seeds.shape}")
         run.sensor = _Sensor(sensor, seeds, n_samples)
-    run.integrate(X)
+    code = _compiled(part, compiled)
+    if code is None:
+        run.integrate(X)
+    else:
+        run.integrate_compiled(X, code, max(1, int(threads)))
     return BatchResponse(run.times, run.outputs, run.states, list(sys.output_labels),
                          list(sys.state_labels), varied, run.errors, run.steps)
+
+
+def _compiled(part, compiled):
+    """The compiled continuous part the batch runs with, or None for the Python one."""
+    if compiled is False:
+        return None
+    from .sampled_fast import compiled_part  # noqa: PLC0415 - codegen only where it runs
+
+    code = compiled_part(part)
+    if code is None and compiled:
+        from .codegen.continuous import compile_continuous  # noqa: PLC0415
+
+        compile_continuous(part)            # raises with the reason
+    return code
 
 
 class _Run:
@@ -281,6 +308,44 @@ class _Run:
                 ok[i] = False
                 self.errors[members[i]] = first_line(exc)
         return ok
+
+    def integrate_compiled(self, X, code, threads):
+        """All members sample by sample, the intervals in the compiled part (C DOP853).
+
+        Every member is at the same sample, so one sample pass serves all; the
+        compiled code then takes each member over the interval with its own steps,
+        as :meth:`integrate` does.
+        """
+        from .codegen.continuous import STEP_STATUS  # noqa: PLC0415
+
+        live = np.arange(X.shape[1])
+        self.bind(live)
+        params = code.parameters(live.size)
+        for k in range(self.times.size):
+            held, ok = self.sample(live, np.full(live.size, k), X)
+            if not ok.all():
+                live, X, params = live[ok], X[:, ok], params[ok]
+            if not live.size or k == self.times.size - 1:
+                return
+            xc = np.ascontiguousarray(X[code.rows].T)
+            steps = np.zeros(live.size, np.int64)
+            t0, t1 = self.times[k], self.times[k + 1]
+            status = code.integrate(t0, t1, xc, np.ascontiguousarray(
+                self.part.hold(held, live.size).T), params, rtol=self.rtol, atol=self.atol,
+                max_step=self.max_step, h_min=self.h_min, steps=steps, threads=threads)
+            X[code.rows] = xc.T
+            self.steps[live] += steps
+            failed = status != 0
+            if failed.any():
+                for i in np.flatnonzero(failed):
+                    reason = STEP_STATUS[int(status[i])]
+                    self.errors[live[i]] = (f"{reason} ({self.h_min:g} s) between t = {t0:.4g} "
+                                            f"and {t1:.4g} s" if status[i] == 2 else
+                                            f"{reason} between t = {t0:.4g} and {t1:.4g} s")
+                keep = ~failed
+                live, X, params = live[keep], X[:, keep], params[keep]
+                if live.size:
+                    self.bind(live)
 
     def start(self, t, X, Y, end):
         """The derivative at the start of an interval, and ``solve_ivp``'s initial step."""

@@ -168,8 +168,23 @@ def _lsoda(rhs, x, t0, t1, rtol, atol):
     return out[-1], info["message"] == "Integration successful.", info["message"]
 
 
+def compiled_part(part):
+    """The compiled form of ``part`` (:mod:`pmctl.codegen.continuous`), or None.
+
+    None when a block of the part has no compiled form or no C compiler is found;
+    the Python engine then runs instead.
+    """
+    from .codegen.compiler import CompilerError  # noqa: PLC0415 - only where loops run
+    from .codegen.continuous import UnsupportedPart, compile_continuous  # noqa: PLC0415
+
+    try:
+        return compile_continuous(part)
+    except (UnsupportedPart, CompilerError):
+        return None
+
+
 def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None,
-                          params=None, method="LSODA", rtol=1e-10, atol=1e-12):
+                          params=None, method=None, rtol=1e-10, atol=1e-12, compiled=None):
     """:func:`~pmctl.sampled.simulate_sampled` with only the continuous part between samples.
 
     Parameters
@@ -190,17 +205,24 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
         Initial state; default :func:`~pmctl.rest_state`.
     params : mapping, optional
         Parameter overrides keyed like ``sys.params``.
-    method : str, default "LSODA"
-        ``solve_ivp`` method between samples; LSODA runs each interval in one
-        call of the compiled solver, with the steps ``solve_ivp`` would take.
+    method : str, optional
+        ``solve_ivp`` method of the Python continuous part; default LSODA, which
+        runs each interval in one call of the compiled solver, with the steps
+        ``solve_ivp`` would take. Giving a method implies ``compiled=False``.
     rtol, atol : float, default 1e-10, 1e-12
-        Its tolerances.
+        Tolerances between samples.
+    compiled : bool, optional
+        True: the continuous part as compiled C with DOP853
+        (:mod:`pmctl.codegen.continuous`), a ValueError if it has no compiled
+        form; False: the Python part; default compiled where it can be (its
+        blocks have compiled forms, a C compiler is found, no ``method``).
 
     Returns
     -------
     control.TimeResponseData
-        As :func:`~pmctl.sampled.simulate_sampled`, equal to its reference
-        engine's.
+        As :func:`~pmctl.sampled.simulate_sampled`. The Python part gives its
+        reference engine's samples to the last bit; the compiled part lies within
+        1e-9 m of them on the paper's loops (the tests check both).
 
     Raises
     ------
@@ -221,13 +243,27 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
     >>> simulate_sampled_fast(closed_loop("pbcndo"), T=0.5).time.size
     51
     """
+    if method is not None and compiled:
+        raise ValueError(f"method={method!r} is for the Python continuous part; the compiled "
+                         "part integrates with DOP853 (pass compiled=False or no method)")
     return run_sampled(sys, T, Ts, digital, sensor, x0, params,
-                       lambda loop, steps: _fast_interval(loop, steps, method, rtol, atol))
+                       lambda loop, steps: _fast_interval(loop, steps, method, rtol, atol,
+                                                          compiled))
 
 
-def _fast_interval(loop, digital_steps, method, rtol, atol):
+def _fast_interval(loop, digital_steps, method, rtol, atol, compiled):
     """The fast engine's integrator of an interval: the continuous part alone."""
     part = ContinuousPart(loop, [s.block.name for s in digital_steps])
+    code = None
+    if compiled or (compiled is None and method is None):
+        code = compiled_part(part)
+        if code is None and compiled:
+            from .codegen.continuous import compile_continuous  # noqa: PLC0415
+
+            compile_continuous(part)        # raises with the reason
+    if code is not None:
+        return _compiled_interval(part, code, rtol, atol)
+    method = method or "LSODA"
 
     def interval(t0, t1, x, held):
         y = part.hold(held)
@@ -239,5 +275,24 @@ def _fast_interval(loop, digital_steps, method, rtol, atol):
             return _lsoda(rhs, x, t0, t1, rtol, atol)
         soln = solve_ivp(rhs, (t0, t1), x, method=method, rtol=rtol, atol=atol)
         return soln.y[:, -1], soln.success, soln.message
+
+    return interval
+
+
+def _compiled_interval(part, code, rtol, atol):
+    """An interval of one run through the compiled part (its parameters read at the first)."""
+    from .codegen.continuous import STEP_STATUS  # noqa: PLC0415
+
+    bound = []
+
+    def interval(t0, t1, x, held):
+        if not bound:                   # the loop is bound once the run has started
+            bound.append(code.parameters(1))
+        xc = np.ascontiguousarray(x[code.rows]).reshape(1, -1)
+        status = code.integrate(t0, t1, xc, part.hold(held).reshape(1, -1), bound[0],
+                                rtol=rtol, atol=atol, max_step=t1 - t0, h_min=1e-12)
+        x_next = x.copy()
+        x_next[code.rows] = xc[0]
+        return x_next, status[0] == 0, STEP_STATUS[int(status[0])]
 
     return interval

@@ -67,6 +67,7 @@ def pressure_valve(tau=0.03, *, slew_rate=None, P_min=P_MIN_DEFAULT, P_max=P_MAX
                    if limited else {})},
         relations=check_pressure_limits,
         rest_state=lambda op, local: [op["P"]],
+        options={"law": "pressure_valve", "slew_limited": limited},
     )
 
     def rate(state, u, p):

@@ -324,7 +324,7 @@ class CompiledController:
         return CompiledPart(self, loop, Ts, params)
 
     def simulate_sampled(self, sys, T=10.0, *, Ts=0.01, sensor=None, x0=None, params=None,
-                         method="LSODA", rtol=1e-10, atol=1e-12, engine="fast"):
+                         method=None, rtol=1e-10, atol=1e-12, engine="fast"):
         """Run the loop with this compiled controller as its digital part (SIL).
 
         ``simulate_sampled(sys, ..., digital=self)`` of :mod:`pmctl.sampled`.
@@ -344,11 +344,11 @@ class CompiledController:
         params : mapping, optional
             Overrides keyed like ``sys.params``; those of the controller and
             observer reach the C parameters too.
-        method : str, default "LSODA"
-            ``solve_ivp`` method between samples.
+        method : str, optional
+            ``solve_ivp`` method between samples (see :func:`pmctl.sampled.simulate_sampled`).
         rtol, atol : float, default 1e-10, 1e-12
-            Its tolerances.
-        engine : {"fast", "reference"}, default "fast"
+            Tolerances between samples.
+        engine : {"fast", "python", "reference"}, default "fast"
             The engine of :func:`pmctl.sampled.simulate_sampled`.
 
         Returns

@@ -1,0 +1,364 @@
+"""The continuous part of a sampled loop as compiled C: plant, friction and valve between samples.
+
+Between two samples only the continuous part of a loop moves
+(:class:`pmctl.sampled_fast.ContinuousPart`); in Python each of its evaluations
+costs several microseconds, and the paper's loop needs about 200 of them per
+sample. :func:`compile_continuous` renders the same blocks from the templates
+``continuous*.c`` (the plant through the shared muscle model ``model_spring.c``)
+together with the DOP853 integrator of :mod:`pmctl.sampled_batch`, compiles it
+once per loop structure with the system's C compiler and loads it. Parameters are
+not baked into the code: every call passes each member's values, read from the
+blocks' parameters, so one build serves every parameter set and batch member.
+
+Blocks it knows: :func:`~pmctl.muscle_plant` (damping rules ``"velocity"``,
+``"inflation"``, ``"deflation"``), :func:`~pmctl.friction` and
+:func:`~pmctl.pressure_valve`, wired one to one. Any other block in the
+continuous part raises :class:`UnsupportedPart`; the Python engines handle it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import string
+import tempfile
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import DOP853
+
+from .. import __version__
+from .blocks import Part
+from .compiler import FLAGS, _library_suffix, compile_c, find_compiler
+from .generate import TEMPLATES, _literals, _weight
+
+__all__ = ["STEP_STATUS", "CompiledContinuousPart", "UnsupportedPart", "compile_continuous"]
+
+#: Meaning of the status codes of an interval, per member.
+STEP_STATUS = {0: "ok", 1: "spring lines parallel but distinct (Km1 = Kn1, Km0 != Kn0)",
+               2: "step size fell below h_min", 3: "the state went non-finite"}
+
+_PREFIX = "pmcp"
+#: Members the compiled code advances together (their evaluations overlap in the processor).
+LANES = 4
+_LAWS = {"muscle_plant", "friction", "pressure_valve"}
+_loaded: dict[str, ctypes.CDLL] = {}
+_lock = threading.Lock()
+
+
+class UnsupportedPart(ValueError):
+    """The continuous part holds a block (or a wiring) the compiled engine does not know."""
+
+
+def _template(name):
+    return string.Template((TEMPLATES / name).read_text())
+
+
+def _array(values):
+    return ", ".join(repr(float(v)) for v in np.ravel(values))
+
+
+def _law(block):
+    info = getattr(block, "pmctl_block", None)
+    return None if info is None else info.options.get("law")
+
+
+class _Layout:
+    """Where each block of the part finds its states, inputs, outputs and parameters."""
+
+    def __init__(self, part):
+        self.rows = np.flatnonzero(part.states)          # continuous states in the loop's x
+        position = {int(r): i for i, r in enumerate(self.rows)}
+        self.blocks, self.keys = [], []
+        for step in part.steps:
+            block = step.block
+            law = _law(block)
+            if law not in _LAWS:
+                raise UnsupportedPart(f"block {block.name!r} ({law or type(block).__name__}) "
+                                      "has no compiled form; blocks with one: "
+                                      f"{sorted(_LAWS)}")
+            if step.wiring is not None:
+                raise UnsupportedPart(f"block {block.name!r} sums or scales its inputs")
+            if law == "muscle_plant" and block.pmctl_block.options["damping"] == "pressure_rate":
+                raise UnsupportedPart(f"block {block.name!r} blends its damping by dP/dt")
+            locals_ = list(block.pmctl_block.bounds)
+            self.keys += [f"{block.name}.{k}" for k in locals_]
+            states = [position[r] for r in range(step.states.start, step.states.stop)]
+            self.blocks.append((step, law, locals_, states))
+        self.nx, self.ny, self.np = self.rows.size, part.loop._nout + 1, len(self.keys)
+
+
+def continuous_source(part):
+    """C source of ``part`` and its layout: what :func:`compile_continuous` builds.
+
+    Parameters
+    ----------
+    part : pmctl.sampled_fast.ContinuousPart
+        The continuous part of a sampled loop.
+
+    Returns
+    -------
+    source : str
+        The C file.
+    layout : _Layout
+        The parameter keys in the order the code reads them, and the sizes.
+
+    Raises
+    ------
+    UnsupportedPart
+        For a block without a compiled form.
+    """
+    layout = _Layout(part)
+    lit = _literals("double")
+    common = {"prefix": _PREFIX, "PREFIX": _PREFIX.upper(), **lit}
+    structs, members, functions, outputs, derivatives = [], [], [], [], []
+    for step, law, locals_, states in layout.blocks:
+        name = step.block.name
+        fn, ptype = f"{_PREFIX}_{name}", f"{_PREFIX}_{name}_params"
+        fields = "".join(f"    real {k};\n" for k in locals_)
+        structs.append(f"\ntypedef struct {{   /* block \"{name}\" ({law}) */\n{fields}}} "
+                       f"{ptype};\n")
+        members.append(f"    {ptype} {name};\n")
+        ports = {"fn": fn, "ptype": ptype, "block": name}
+        ports.update({f"u_{label}": int(src) for label, src
+                      in zip(_short(step.block.input_labels), step.sources, strict=True)})
+        ports.update({f"y_{label}": step.outputs.start + i
+                      for i, label in enumerate(_short(step.block.output_labels))})
+        ports.update({f"s_{label}": states[i]
+                      for i, label in enumerate(_short(step.block.state_labels))})
+        local = {**common, **ports}
+        if law == "muscle_plant":
+            info = step.block.pmctl_block
+            rule, weight, unused = _weight(Part(step.block, info, law, dict.fromkeys(locals_)),
+                                           lit, "double")
+            functions.append(_template("model_spring.c").substitute(
+                local, rule=rule, weight=weight, unused=unused))
+            functions.append(_template("model_force.c").substitute(local))
+            functions.append(_template("continuous_plant.c").substitute(local, rule=rule))
+        elif law == "friction":
+            functions.append(_template("continuous_friction.c").substitute(local))
+        else:
+            slew = (f"    rate = {fn}_clip(rate, -p->slew_rate, p->slew_rate);\n"
+                    if "slew_rate" in locals_ else "")
+            functions.append(_template("continuous_valve.c").substitute(local, slew=slew))
+        outputs.append(f"    {fn}_outputs(&p->{name}, x, y);\n")
+        if step.block.nstates:
+            derivatives.append(f"    status |= {fn}_derivative(&p->{name}, x, y, dx);\n")
+    source = _template("continuous.c").substitute(
+        common, version=__version__, blocks=", ".join(f'"{s.block.name}"' for s, *_ in
+                                                      layout.blocks),
+        nx=layout.nx, ny=layout.ny, np=layout.np, structs="".join(structs),
+        members="".join(members), functions="".join(functions), outputs="".join(outputs),
+        derivatives="".join(derivatives),
+        stages=DOP853.n_stages, lanes=LANES, step=_dop853_step(),
+        errors=(f"        a5 = {_combination(DOP853.E5)};\n"
+                f"        a3 = {_combination(DOP853.E3)};\n"),
+        exponent=repr(-1.0 / (DOP853.error_estimator_order + 1)))
+    return source, layout
+
+
+def _combination(weights):
+    """C of sum_j weights[j] K[j][i], term by term with the zero terms left out."""
+    return " + ".join(f"{float(w)!r} * K[{j}][i]" for j, w in enumerate(weights) if w)
+
+
+def _dop853_step():
+    """The stages and the solution of one DOP853 step of every busy lane, as C statements."""
+
+    def stage(target, weights, time, derivative):
+        return ["        for (l = 0; l < LANES; l++) {",
+                f"            {_PREFIX}_lane *L = &lanes[l];",
+                "            real (*K)[NX] = L->K;",
+                "            if (L->m < 0) continue;",
+                "            for (i = 0; i < NX; i++) {",
+                f"                L->{target}[i] = L->x[i] + L->h * ({_combination(weights)});",
+                "            }",
+                f"            L->status |= {_PREFIX}_derivative(&L->p, {time}, L->{target}, "
+                f"L->y, K[{derivative}]);",
+                "        }"]
+
+    lines = []
+    for s in range(1, DOP853.n_stages):
+        lines += stage("stage", DOP853.A[s, :s], f"L->t + {float(DOP853.C[s])!r} * L->h", s)
+    lines += stage("x_new", DOP853.B, "L->t + L->h", "STAGES")
+    return "\n".join(lines) + "\n"
+
+
+def _short(labels):
+    """Signal labels as C identifier fragments (``P_dot`` -> ``rate``, ``P_cmd`` -> ``cmd``)."""
+    return [{"P_dot": "rate", "P_cmd": "cmd"}.get(label, label) for label in labels]
+
+
+def cache_directory():
+    """Folder of the compiled continuous parts: ``$PMCTL_CACHE_DIR``, else the user cache.
+
+    Returns
+    -------
+    pathlib.Path
+        ``$PMCTL_CACHE_DIR``, or ``$XDG_CACHE_HOME/pmctl`` (``~/.cache/pmctl``),
+        or a folder in the system's temporary directory if that is not writable.
+    """
+    if os.environ.get("PMCTL_CACHE_DIR"):
+        candidates = [Path(os.environ["PMCTL_CACHE_DIR"])]
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+        candidates = [Path(base) / "pmctl", Path(tempfile.gettempdir()) / "pmctl-cache"]
+    for folder in candidates:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            if os.access(folder, os.W_OK):
+                return folder
+        except OSError:
+            continue
+    raise OSError(f"no writable cache folder for compiled code among {candidates}; set "
+                  "PMCTL_CACHE_DIR")
+
+
+def compile_continuous(part, *, cc=None):
+    """Compile the continuous part of a sampled loop (once per structure) and load it.
+
+    Parameters
+    ----------
+    part : pmctl.sampled_fast.ContinuousPart
+        The part: which blocks move between samples and how they are wired.
+    cc : str, optional
+        C compiler; default :func:`~pmctl.codegen.find_compiler`.
+
+    Returns
+    -------
+    CompiledContinuousPart
+        Integrates N members of the part over one interval in one call.
+
+    Raises
+    ------
+    UnsupportedPart
+        For a block without a compiled form.
+    pmctl.codegen.CompilerError
+        Without a C compiler, or if it fails.
+
+    Examples
+    --------
+    >>> from pmctl import closed_loop
+    >>> from pmctl.codegen.continuous import compile_continuous
+    >>> from pmctl.engine import CompiledLoop
+    >>> from pmctl.sampled_fast import ContinuousPart
+    >>> part = ContinuousPart(CompiledLoop(closed_loop("pbcndo")), ["pbc", "ndo"])
+    >>> compile_continuous(part).keys[:2]
+    ['plant.F0', 'plant.F1']
+    """
+    source, layout = continuous_source(part)
+    cc = cc or find_compiler()
+    digest = hashlib.sha256(" ".join([source, *FLAGS, str(cc)]).encode()).hexdigest()[:16]
+    with _lock:
+        if digest not in _loaded:
+            folder = cache_directory()
+            library = folder / f"lib{_PREFIX}-{digest}{_library_suffix()}"
+            if not library.is_file():
+                c_file = folder / f"{_PREFIX}-{digest}.c"
+                c_file.write_text(source)
+                partial = folder / f".{library.name}.{os.getpid()}"
+                compile_c([c_file], partial, cc=cc, opt="-O2")
+                os.replace(partial, library)        # atomic: parallel builds do not collide
+            _loaded[digest] = ctypes.CDLL(str(library))
+    return CompiledContinuousPart(part, layout, _loaded[digest])
+
+
+class CompiledContinuousPart:
+    """A compiled continuous part: N members over one interval per call.
+
+    Use :func:`compile_continuous` to make one.
+
+    Attributes
+    ----------
+    keys : list of str
+        The parameters each member passes, in the order the code reads them.
+    rows : numpy.ndarray
+        Indices of the continuous states in the loop's state vector.
+    """
+
+    def __init__(self, part, layout, library):
+        self.part, self.keys, self.rows = part, layout.keys, layout.rows
+        self._nx, self._ny = layout.nx, layout.ny
+        self._blocks = [step.block for step, *_ in layout.blocks]
+        function = library[f"{_PREFIX}_integrate"]
+        d, p = ctypes.c_double, ctypes.c_void_p
+        function.argtypes = [ctypes.c_long, ctypes.c_long, d, d, p, p, p, d, d, d, d, p, p]
+        function.restype = None
+        self._integrate = function
+        self._workers = None
+
+    def parameters(self, members=1):
+        """Each member's parameters from the blocks' bound ``params``, shape (members, len(keys)).
+
+        Parameters
+        ----------
+        members : int, default 1
+            Number of members; a value bound as an array must have that many entries.
+        """
+        values = np.empty((members, len(self.keys)))
+        column = 0
+        for block in self._blocks:
+            bound = block._current_params
+            for local in block.pmctl_block.bounds:
+                values[:, column] = bound[f"{block.name}.{local}"]
+                column += 1
+        return values
+
+    def integrate(self, t0, t1, x, y, params, *, rtol, atol, max_step, h_min, steps=None,
+                  threads=1):
+        """Integrate every member from ``t0`` to ``t1`` [s], in place.
+
+        Parameters
+        ----------
+        t0, t1 : float
+            Interval [s].
+        x : numpy.ndarray
+            Continuous states, C-contiguous (members, nx); overwritten with x(t1).
+        y : numpy.ndarray
+            Held output vectors, C-contiguous (members, ny).
+        params : numpy.ndarray
+            From :meth:`parameters`, C-contiguous (members, len(keys)).
+        rtol, atol, max_step, h_min : float
+            DOP853's tolerances, largest step [s] and smallest step [s].
+        steps : numpy.ndarray of int64, optional
+            Accepted steps per member, incremented in place.
+        threads : int, default 1
+            Members are split into this many chunks run on as many threads (the
+            compiled code runs without the interpreter lock).
+
+        Returns
+        -------
+        numpy.ndarray of int32
+            Status per member (:data:`STEP_STATUS`).
+        """
+        n = x.shape[0]
+        status = np.zeros(n, np.int32)
+        steps = np.zeros(n, np.int64) if steps is None else steps
+        args = (t0, t1, x.ctypes.data, y.ctypes.data, params.ctypes.data, rtol, atol,
+                max_step, h_min, status.ctypes.data, steps.ctypes.data)
+        if threads <= 1 or n < 2 * threads:
+            self._integrate(0, n, *args)
+            return status
+        # a few chunks per thread, taken in turn: members that chatter cost more than others
+        bounds = np.linspace(0, n, 4 * threads + 1).astype(int).tolist()
+        chunks = iter(zip(bounds[:-1], bounds[1:], strict=True))
+
+        def work():
+            for a, b in chunks:             # next() on a shared iterator holds the GIL
+                self._integrate(a, b, *args)
+
+        pool = self._pool(threads)
+        for future in [pool.submit(work) for _ in range(threads)]:
+            future.result()
+        return status
+
+    def _pool(self, threads):
+        """The part's thread pool of ``threads`` workers, made once."""
+        if self._workers is None or self._workers[0] != threads:
+            if self._workers is not None:
+                self._workers[1].shutdown()
+            self._workers = (threads, ThreadPoolExecutor(threads))
+        return self._workers[1]

@@ -1,0 +1,7 @@
+
+/* Block "${block}" (pmctl.friction): input v [m/s], output d [N] (pmctl.friction_force). */
+static void ${fn}_outputs(const ${ptype} *p, const real *x, real *y)
+{
+    (void)x;
+    y[${y_d}] = -(p->coulomb * tanh(y[${u_v}] / p->v_s) + p->viscous * y[${u_v}]);
+}
