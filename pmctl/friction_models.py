@@ -145,7 +145,7 @@ def stribeck_friction(coulomb=10.0, static=15.0, viscous=0.0, *, v_stribeck=5e-3
     12.5
     """
     info = BlockInfo(
-        name=name, role="disturbance",
+        name=name, role="disturbance", options={"law": "stribeck_friction"},
         bounds={"coulomb": _COULOMB, "static": _STATIC, "viscous": _VISCOUS,
                 "v_stribeck": _V_STRIBECK, "v_s": _V_S, "shape": _SHAPE},
         relations=_relations(name),
@@ -255,7 +255,7 @@ def lugre_friction(coulomb=10.0, static=15.0, viscous=0.0, *, v_stribeck=5e-3, s
         sigma1 = 2.0 * math.sqrt(_SIGMA0.check(f"{name}.sigma0", sigma0)
                                  * _SIGMA1_MASS)
     info = BlockInfo(
-        name=name, role="disturbance",
+        name=name, role="disturbance", options={"law": "lugre_friction"},
         bounds={"coulomb": Bound(_COULOMB.what, "N", lower=0.0, lower_open=True),
                 "static": _STATIC, "viscous": _VISCOUS, "v_stribeck": _V_STRIBECK,
                 "sigma0": _SIGMA0, "sigma1": _SIGMA1, "shape": _SHAPE},

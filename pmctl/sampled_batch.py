@@ -26,6 +26,7 @@ batch it is in.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from scipy.integrate import DOP853
@@ -34,6 +35,7 @@ from ._block import check_params, first_line
 from ._sampled_loop import DigitalBlocks, digital_names, plant_x_index
 from .batch import BatchResponse, _member_params
 from .engine import CompiledLoop
+from .sampled_compiled import run_compiled
 from .sampled_fast import ContinuousPart
 from .simulate import _positive, rest_state
 
@@ -100,7 +102,7 @@ def _combine(weights, K):
 def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor=None,
                            seeds=None, x0=None, rtol=SAMPLED_BATCH_DEFAULTS["rtol"],
                            atol=SAMPLED_BATCH_DEFAULTS["atol"], max_step=None, h_min=1e-12,
-                           compiled=None, threads=1):
+                           compiled=None, threads=None):
     r"""Simulate N members of a sampled-data loop together, each with its own parameters.
 
     Parameters
@@ -142,9 +144,10 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
         an error if it has no compiled form; False: in Python; default compiled
         where it can be (its blocks are plant, friction and valve and a C
         compiler is found). Both integrate with the same DOP853 steps.
-    threads : int, default 1
+    threads : int, optional
         Threads the compiled part splits the members over (it runs without the
-        interpreter lock; the result does not depend on the number).
+        interpreter lock; the result does not depend on the number); default
+        one per core.
 
     Returns
     -------
@@ -220,7 +223,8 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
     if code is None:
         run.integrate(X)
     else:
-        run.integrate_compiled(X, code, max(1, int(threads)))
+        run_compiled(run, X, code, (os.cpu_count() or 1) if threads is None
+                     else max(1, int(threads)))
     return BatchResponse(run.times, run.outputs, run.states, list(sys.output_labels),
                          list(sys.state_labels), varied, run.errors, run.steps)
 
@@ -287,6 +291,8 @@ class _Run:
 
     def _pass(self, members, k, X, held, u_all, y):
         """Record the members' samples and advance their digital states (X in place)."""
+        if members.size == self.outputs.shape[1] and np.all(k == k[0]):
+            members, k = slice(None), k[0]      # every member at one sample: a plain copy
         self.outputs[:, members, k] = self.loop.sys.output_map @ np.concatenate([y[:-1], u_all])
         self.states[:, members, k] = X
         self.digital.advance(self.times[k], X, u_all, self.Ts)  # forward Euler, digital states
@@ -308,44 +314,6 @@ class _Run:
                 ok[i] = False
                 self.errors[members[i]] = first_line(exc)
         return ok
-
-    def integrate_compiled(self, X, code, threads):
-        """All members sample by sample, the intervals in the compiled part (C DOP853).
-
-        Every member is at the same sample, so one sample pass serves all; the
-        compiled code then takes each member over the interval with its own steps,
-        as :meth:`integrate` does.
-        """
-        from .codegen.continuous import STEP_STATUS  # noqa: PLC0415
-
-        live = np.arange(X.shape[1])
-        self.bind(live)
-        params = code.parameters(live.size)
-        for k in range(self.times.size):
-            held, ok = self.sample(live, np.full(live.size, k), X)
-            if not ok.all():
-                live, X, params = live[ok], X[:, ok], params[ok]
-            if not live.size or k == self.times.size - 1:
-                return
-            xc = np.ascontiguousarray(X[code.rows].T)
-            steps = np.zeros(live.size, np.int64)
-            t0, t1 = self.times[k], self.times[k + 1]
-            status = code.integrate(t0, t1, xc, np.ascontiguousarray(
-                self.part.hold(held, live.size).T), params, rtol=self.rtol, atol=self.atol,
-                max_step=self.max_step, h_min=self.h_min, steps=steps, threads=threads)
-            X[code.rows] = xc.T
-            self.steps[live] += steps
-            failed = status != 0
-            if failed.any():
-                for i in np.flatnonzero(failed):
-                    reason = STEP_STATUS[int(status[i])]
-                    self.errors[live[i]] = (f"{reason} ({self.h_min:g} s) between t = {t0:.4g} "
-                                            f"and {t1:.4g} s" if status[i] == 2 else
-                                            f"{reason} between t = {t0:.4g} and {t1:.4g} s")
-                keep = ~failed
-                live, X, params = live[keep], X[:, keep], params[keep]
-                if live.size:
-                    self.bind(live)
 
     def start(self, t, X, Y, end):
         """The derivative at the start of an interval, and ``solve_ivp``'s initial step."""

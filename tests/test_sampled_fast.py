@@ -2,13 +2,16 @@
 
 The bound is 1e-9 m on the contraction at every sample. The reference integrates
 between samples with LSODA at rtol 1e-10, atol 1e-12, which itself lies about 1e-10 m
-from a run at rtol 1e-12 on these loops; the one-run fast engine takes the very same
-solver steps and must give the same numbers, the batch its own (DOP853) steps.
+from a run at rtol 1e-12 on these loops. The Python engine takes the very same solver
+steps and must give the same numbers; the compiled continuous part (the default fast
+engine on these loops) and the batch take their own DOP853 steps and must stay within
+the bound.
 """
 
 import control as ct
 import numpy as np
 import pytest
+from codegen_support import compiler  # noqa: F401 - fixture
 
 from pmctl import (
     closed_loop,
@@ -21,7 +24,7 @@ from pmctl import (
 )
 from pmctl.engine import CompiledLoop
 from pmctl.sampled import position_sensor, simulate_sampled, simulate_sampled_batch
-from pmctl.sampled_fast import ContinuousPart
+from pmctl.sampled_fast import ContinuousPart, simulate_sampled_fast
 from pmctl.studies import draw_plants
 
 BOUND = 1e-9  # m, at every sample
@@ -52,25 +55,42 @@ def _x(resp_states, loop):
     return resp_states[loop.state_labels.index("plant_x")]
 
 
-# --- one run: the fast engine takes the reference's steps -----------------------------------
+# --- one run: the Python engine takes the reference's steps, the compiled one its own --------
 
 @pytest.mark.parametrize("name", LOOPS)
-def test_fast_engine_gives_the_reference_samples(name):
+def test_python_engine_gives_the_reference_samples(name):
     loop, sensor = _setup(name)
-    fast = simulate_sampled(loop, T=0.5, sensor=sensor)
+    fast = simulate_sampled(loop, T=0.5, sensor=sensor, engine="python")
     ref = simulate_sampled(loop, T=0.5, sensor=sensor, engine="reference")
     assert np.array_equal(fast.states, ref.states)
     assert np.array_equal(fast.outputs, ref.outputs)
 
 
+@pytest.mark.parametrize("name", LOOPS)
+@pytest.mark.usefixtures("compiler")
+def test_compiled_engine_stays_within_the_bound(name):
+    loop, sensor = _setup(name)           # a sensor starts afresh at every run
+    compiled = simulate_sampled_fast(loop, T=0.5, sensor=sensor, compiled=True)
+    ref = simulate_sampled(loop, T=0.5, sensor=sensor, engine="reference")
+    assert np.max(np.abs(_x(compiled.states, loop) - _x(ref.states, loop))) <= BOUND
+    default = simulate_sampled(loop, T=0.5, sensor=sensor)        # engine="fast"
+    assert np.array_equal(default.states, compiled.states)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", LOOPS)
-def test_fast_engine_over_ten_seconds(name):
+@pytest.mark.usefixtures("compiler")
+def test_fast_engines_over_ten_seconds(name):
+    # the PID chatters between its pressure limits from about 3.4 s, where the reference
+    # itself moves by 2.5e-4 m between tolerances (see test_batch_over_the_whole_run)
     loop, sensor = _setup(name)
-    fast = simulate_sampled(loop, sensor=sensor)
     ref = simulate_sampled(loop, sensor=sensor, engine="reference")
-    assert np.max(np.abs(_x(fast.states, loop) - _x(ref.states, loop))) <= BOUND
-    assert np.array_equal(fast.states, ref.states)
+    assert np.array_equal(simulate_sampled(loop, sensor=sensor, engine="python").states,
+                          ref.states)
+    T = 3.0 if name == "pid" else 10.0
+    compiled = simulate_sampled_fast(loop, T=T, sensor=sensor, compiled=True)
+    assert np.max(np.abs(_x(compiled.states, loop)
+                         - _x(ref.states, loop)[:compiled.time.size])) <= BOUND
 
 
 def test_fast_engine_with_another_method_and_digital_blocks():
@@ -82,7 +102,7 @@ def test_fast_engine_with_another_method_and_digital_blocks():
 
 
 def test_engine_names_are_checked():
-    with pytest.raises(ValueError, match="engine must be one of 'fast', 'reference'"):
+    with pytest.raises(ValueError, match="engine must be one of 'fast', 'python', 'reference'"):
         simulate_sampled(paper_loop(), T=0.1, engine="compiled")
 
 
@@ -175,7 +195,7 @@ def test_batch_with_every_block_digital_is_forward_euler():
 
 # --- the batch against the reference --------------------------------------------------------
 
-def _batch_vs_reference(name, T, members, engine="reference"):
+def _batch_vs_reference(name, T, members, engine="reference", compiled=None):
     """Largest |x_batch - x_reference| [m] over the samples and members.
 
     Every member is compared with the reference run at rtol 1e-12, atol 1e-14, whose own
@@ -185,7 +205,8 @@ def _batch_vs_reference(name, T, members, engine="reference"):
     """
     loop, sensor = _setup(name)
     seeds = None if sensor is None else np.arange(len(members)) + 10
-    batch = simulate_sampled_batch(loop, members, T=T, sensor=sensor, seeds=seeds)
+    batch = simulate_sampled_batch(loop, members, T=T, sensor=sensor, seeds=seeds,
+                                   compiled=compiled)
     assert batch.errors == [None] * len(members)
     worst = 0.0
     for i, params in enumerate(members):
@@ -200,10 +221,12 @@ def _batch_vs_reference(name, T, members, engine="reference"):
     return worst
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["python", "compiled"])
 @pytest.mark.parametrize("name", LOOPS)
-def test_batch_members_match_their_reference_runs(name):
+@pytest.mark.usefixtures("compiler")
+def test_batch_members_match_their_reference_runs(name, compiled):
     members = [{"plant.M": 3.0}, {"plant.M": 3.2}]
-    assert _batch_vs_reference(name, 0.5, members) <= BOUND
+    assert _batch_vs_reference(name, 0.5, members, compiled=compiled) <= BOUND
 
 
 @pytest.mark.slow
@@ -213,24 +236,51 @@ def test_batch_over_the_whole_run(name, T):
     # the sampled PID at Ts = 10 ms chatters between the pressure limits (0 and 600 kPa) on the
     # lower half of every reference period from about 3.4 s on C2 (earlier on other plants),
     # where the reference itself moves by 2.5e-4 m between rtol 1e-10 and 1e-12: compared on
-    # C2 up to 3 s. The reference runs use the fast engine, which gives its samples to the
-    # last bit (test_fast_engine_over_ten_seconds).
+    # C2 up to 3 s. The reference runs use the Python engine, which gives its samples to the
+    # last bit (test_fast_engines_over_ten_seconds). The batch runs compiled.
     plants = draw_plants(1, 0.1, seed=5)
     members = [{"plant.M": 3.0}] + ([{k: v[0] for k, v in plants.items()}]
                                     if name != "pid" else [])
-    assert _batch_vs_reference(name, T, members, engine="fast") <= BOUND
+    assert _batch_vs_reference(name, T, members, engine="python", compiled=True) <= BOUND
 
 
-def test_a_member_does_not_depend_on_its_batch():
+@pytest.mark.parametrize("compiled", [False, True], ids=["python", "compiled"])
+@pytest.mark.usefixtures("compiler")
+def test_a_member_does_not_depend_on_its_batch(compiled):
     loop = paper_loop("pbcndo", "C")
     plants = draw_plants(5, 0.1, seed=2)
     sensor = position_sensor(1e-5, 30e-6)
     seeds = np.array([7, 8, 9, 10, 11])
-    whole = simulate_sampled_batch(loop, plants, T=0.5, sensor=sensor, seeds=seeds)
+    whole = simulate_sampled_batch(loop, plants, T=0.5, sensor=sensor, seeds=seeds,
+                                   compiled=compiled)
     part = simulate_sampled_batch(loop, {k: v[[3, 1]] for k, v in plants.items()}, T=0.5,
-                                  sensor=sensor, seeds=seeds[[3, 1]])
+                                  sensor=sensor, seeds=seeds[[3, 1]], compiled=compiled)
     assert np.array_equal(whole.states[:, [3, 1]], part.states)
     assert np.array_equal(whole.outputs[:, [3, 1]], part.outputs)
+
+
+@pytest.mark.usefixtures("compiler")
+def test_compiled_batch_does_not_depend_on_its_threads():
+    plants = draw_plants(100, 0.1, seed=3)
+    runs = [simulate_sampled_batch(paper_loop("pbcndo", "C"), plants, T=0.3, threads=threads,
+                                   compiled=True) for threads in (1, 3)]
+    assert np.array_equal(runs[0].states, runs[1].states)
+    assert np.array_equal(runs[0].steps, runs[1].steps)
+
+
+@pytest.mark.usefixtures("compiler")
+def test_a_member_whose_compiled_interval_fails_stops_alone():
+    # a friction smoothed at 1e-12 m/s makes the second member too stiff for steps of 1e-7 s
+    loop = paper_loop("pbcndo", "C2")
+    kw = {"T": 0.3, "h_min": 1e-7, "compiled": True}
+    batch = simulate_sampled_batch(loop, {"friction.v_s": [1e-3, 1e-12, 1e-3]}, **kw)
+    healthy = simulate_sampled_batch(loop, {"friction.v_s": [1e-3]}, **kw)
+    assert batch.errors[0] is None
+    assert batch.errors[2] is None
+    assert batch.errors[1].startswith("step size fell below 1e-07 s between t = ")
+    assert np.isnan(batch.states[0, 1, -1])
+    assert np.array_equal(batch.states[:, 0], healthy.states[:, 0])
+    assert np.array_equal(batch.states[:, 2], healthy.states[:, 0])
 
 
 def test_sensor_seeds_map_to_members():

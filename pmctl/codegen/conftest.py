@@ -17,7 +17,7 @@ def pytest_runtest_setup(item):
     if not examples or os.environ.get("CI", "").lower() == "true":
         return
     source = "".join(example.source for example in examples)
-    if "build(" in source or "export_fmu(" in source:
+    if "build(" in source or "export_fmu(" in source or "compile_continuous(" in source:
         from pmctl.codegen import find_compiler  # noqa: PLC0415 - only for these items
 
         if find_compiler() is None:

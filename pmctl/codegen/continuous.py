@@ -112,7 +112,7 @@ def continuous_source(part):
         For a block without a compiled form.
     """
     layout = _Layout(part)
-    lit = _literals("double")
+    lit = {**_literals("double"), "tanh": f"{_PREFIX}_tanh"}
     common = {"prefix": _PREFIX, "PREFIX": _PREFIX.upper(), **lit}
     structs, members, functions, outputs, derivatives = [], [], [], [], []
     for step, law, locals_, states in layout.blocks:
@@ -257,11 +257,16 @@ def compile_continuous(part, *, cc=None):
             folder = cache_directory()
             library = folder / f"lib{_PREFIX}-{digest}{_library_suffix()}"
             if not library.is_file():
-                c_file = folder / f"{_PREFIX}-{digest}.c"
+                # every process builds under its own names and renames at the end (atomic):
+                # processes that build the same part at once do not collide
+                c_file = folder / f"{_PREFIX}-{digest}.{os.getpid()}.c"
                 c_file.write_text(source)
                 partial = folder / f".{library.name}.{os.getpid()}"
-                compile_c([c_file], partial, cc=cc, opt="-O2")
-                os.replace(partial, library)        # atomic: parallel builds do not collide
+                try:
+                    compile_c([c_file], partial, cc=cc, opt="-O2")
+                    os.replace(partial, library)
+                finally:
+                    c_file.unlink(missing_ok=True)
             _loaded[digest] = ctypes.CDLL(str(library))
     return CompiledContinuousPart(part, layout, _loaded[digest])
 
@@ -285,9 +290,13 @@ class CompiledContinuousPart:
         self._blocks = [step.block for step, *_ in layout.blocks]
         function = library[f"{_PREFIX}_integrate"]
         d, p = ctypes.c_double, ctypes.c_void_p
-        function.argtypes = [ctypes.c_long, ctypes.c_long, d, d, p, p, p, d, d, d, d, p, p]
+        function.argtypes = [ctypes.c_longlong, p, d, d, p, p, p, d, d, d, d, p, p]
         function.restype = None
         self._integrate = function
+        function = library[f"{_PREFIX}_derivatives"]
+        function.argtypes = [ctypes.c_longlong, d, p, p, p, p, p]
+        function.restype = None
+        self._derivatives = function
         self._workers = None
 
     def parameters(self, members=1):
@@ -306,6 +315,38 @@ class CompiledContinuousPart:
                 values[:, column] = bound[f"{block.name}.{local}"]
                 column += 1
         return values
+
+    def derivative(self, t, x, y, params):
+        """dx/dt of the continuous states of every member, and the outputs the blocks write.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        x : numpy.ndarray
+            Continuous states, (members, nx).
+        y : numpy.ndarray
+            Output vectors with the held outputs, (members, ny); a copy is returned
+            with the continuous blocks' outputs filled in.
+        params : numpy.ndarray
+            From :meth:`parameters`, (members, len(keys)).
+
+        Returns
+        -------
+        dx : numpy.ndarray
+            (members, nx).
+        y : numpy.ndarray
+            (members, ny).
+        status : numpy.ndarray of int32
+            Per member (:data:`STEP_STATUS`).
+        """
+        x, params = np.ascontiguousarray(x, float), np.ascontiguousarray(params, float)
+        y = np.array(y, dtype=float, order="C")
+        dx = np.zeros_like(x)
+        status = np.zeros(x.shape[0], np.int32)
+        self._derivatives(x.shape[0], t, x.ctypes.data, y.ctypes.data, params.ctypes.data,
+                          dx.ctypes.data, status.ctypes.data)
+        return dx, y, status
 
     def integrate(self, t0, t1, x, y, params, *, rtol, atol, max_step, h_min, steps=None,
                   threads=1):
@@ -326,7 +367,7 @@ class CompiledContinuousPart:
         steps : numpy.ndarray of int64, optional
             Accepted steps per member, incremented in place.
         threads : int, default 1
-            Members are split into this many chunks run on as many threads (the
+            Threads to split the members over, at most one per 32 members (the
             compiled code runs without the interpreter lock).
 
         Returns
@@ -337,22 +378,19 @@ class CompiledContinuousPart:
         n = x.shape[0]
         status = np.zeros(n, np.int32)
         steps = np.zeros(n, np.int64) if steps is None else steps
-        args = (t0, t1, x.ctypes.data, y.ctypes.data, params.ctypes.data, rtol, atol,
-                max_step, h_min, status.ctypes.data, steps.ctypes.data)
-        if threads <= 1 or n < 2 * threads:
-            self._integrate(0, n, *args)
+        counter = np.zeros(1, np.int64)       # the next member, shared by the threads
+        args = (n, counter.ctypes.data, t0, t1, x.ctypes.data, y.ctypes.data,
+                params.ctypes.data, rtol, atol, max_step, h_min, status.ctypes.data,
+                steps.ctypes.data)
+        threads = min(threads, n // 32)         # a thread pays off from a few dozen members
+        if threads <= 1:
+            self._integrate(*args)
             return status
-        # a few chunks per thread, taken in turn: members that chatter cost more than others
-        bounds = np.linspace(0, n, 4 * threads + 1).astype(int).tolist()
-        chunks = iter(zip(bounds[:-1], bounds[1:], strict=True))
-
-        def work():
-            for a, b in chunks:             # next() on a shared iterator holds the GIL
-                self._integrate(a, b, *args)
-
-        pool = self._pool(threads)
-        for future in [pool.submit(work) for _ in range(threads)]:
-            future.result()
+        pool = self._pool(threads - 1)
+        helpers = [pool.submit(self._integrate, *args) for _ in range(threads - 1)]
+        self._integrate(*args)                  # this thread takes its share too
+        for helper in helpers:
+            helper.result()
         return status
 
     def _pool(self, threads):

@@ -22,6 +22,19 @@ enum { ${PREFIX}_OK = 0, ${PREFIX}_BAD_PARAMS = 1, ${PREFIX}_STEP_TOO_SMALL = 2,
 #define NP ${np}      /* parameters of one member */
 #define STAGES ${stages}   /* DOP853 stages; K[STAGES] is the derivative at the new point */
 
+/* tanh(u), its last argument and value kept per thread: the plant's damping blend and the
+ * friction both smooth sign(v) by tanh(v / scale), by default on the same scale, so that
+ * one evaluation serves both. */
+static __thread real ${prefix}_tanh_u = NAN, ${prefix}_tanh_value = NAN;
+
+static real ${prefix}_tanh(real u)
+{
+    if (u != ${prefix}_tanh_u) {
+        ${prefix}_tanh_u = u;
+        ${prefix}_tanh_value = tanh(u);
+    }
+    return ${prefix}_tanh_value;
+}
 ${structs}
 typedef struct {
 ${members}} ${prefix}_params;
@@ -83,6 +96,19 @@ static int ${prefix}_initial_step(const ${prefix}_params *p, real t, const real 
     if (t_end - t < *h) *h = t_end - t;
     if (max_step < *h) *h = max_step;
     return status;
+}
+
+/* The derivative of n members at time t [s] (x (n, NX), y (n, NY) in and out, params
+ * (n, NP), dx (n, NX), a status per member): the right-hand side, for checking it. */
+void ${prefix}_derivatives(long long n, real t, const real *x, real *y, const real *params,
+                           real *dx, int *status)
+{
+    long long m;
+    for (m = 0; m < n; m++) {
+        ${prefix}_params p;
+        memcpy(&p, params + m * NP, sizeof p);
+        status[m] = ${prefix}_derivative(&p, t, x + m * NX, y + m * NY, dx + m * NX);
+    }
 }
 
 /* One member in flight: its parameters, held outputs, state and step. */
@@ -172,15 +198,17 @@ ${errors}        e5 += (a5 / scale[i]) * (a5 / scale[i]);
     return 1;
 }
 
-/* Members first..last-1 of a batch from t0 to t1 [s]: x (n, NX) in place, y (n, NY)
- * the held outputs, params (n, NP); status[i] and the accepted steps steps[i] per member. */
-void ${prefix}_integrate(long first, long last, real t0, real t1, real *x, const real *y,
-                         const real *params, real rtol, real atol, real max_step, real h_min,
-                         int *status, long long *steps)
+/* Members 0..n-1 of a batch from t0 to t1 [s]: x (n, NX) in place, y (n, NY) the held
+ * outputs, params (n, NP); status[i] and the accepted steps steps[i] per member. Each
+ * caller takes the next member from the shared counter *next (start it at 0), so that
+ * several threads calling at once share the members out one by one. */
+void ${prefix}_integrate(long long n, long long *next, real t0, real t1, real *x,
+                         const real *y, const real *params, real rtol, real atol,
+                         real max_step, real h_min, int *status, long long *steps)
 {
     ${prefix}_lane lanes[LANES];
     real t_new[LANES];
-    long next = first;
+    long long m;
     int l, busy = 0, i;
     for (l = 0; l < LANES; l++) {
         lanes[l].m = -1;
@@ -188,8 +216,8 @@ void ${prefix}_integrate(long first, long last, real t0, real t1, real *x, const
     for (;;) {
         for (l = 0; l < LANES; l++) {      /* fill the free lanes */
             ${prefix}_lane *L = &lanes[l];
-            while (L->m < 0 && next < last) {
-                ${prefix}_launch(L, next++, t0, t1, x, y, params, rtol, atol, max_step);
+            while (L->m < 0 && (m = __atomic_fetch_add(next, 1, __ATOMIC_RELAXED)) < n) {
+                ${prefix}_launch(L, (long)m, t0, t1, x, y, params, rtol, atol, max_step);
                 if (L->status != ${PREFIX}_OK) {
                     status[L->m] = L->status;
                     L->m = -1;

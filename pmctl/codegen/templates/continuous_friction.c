@@ -3,5 +3,5 @@
 static void ${fn}_outputs(const ${ptype} *p, const real *x, real *y)
 {
     (void)x;
-    y[${y_d}] = -(p->coulomb * tanh(y[${u_v}] / p->v_s) + p->viscous * y[${u_v}]);
+    y[${y_d}] = -(p->coulomb * ${tanh}(y[${u_v}] / p->v_s) + p->viscous * y[${u_v}]);
 }
