@@ -163,7 +163,7 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
         Tolerances between samples.
     engine : {"fast", "python", "reference"}, default "fast"
         ``"fast"`` integrates only the continuous blocks between samples, as
-        compiled C with DOP853 (:mod:`pmctl.codegen.continuous`) when all of
+        compiled C with DOP853 (:func:`pmctl.codegen.compile_continuous`) when all of
         them have a compiled form (plant, friction, valve) and a C compiler is
         found, else as ``"python"``. ``"python"`` evaluates the same blocks in
         Python and runs LSODA in one compiled call per interval;

@@ -32,10 +32,10 @@ import numpy as np
 from scipy.integrate import DOP853
 
 from ._block import check_params, first_line
+from ._sampled_compiled import run_compiled
 from ._sampled_loop import DigitalBlocks, digital_names, plant_x_index
 from .batch import BatchResponse, _member_params
 from .engine import CompiledLoop
-from .sampled_compiled import run_compiled
 from .sampled_fast import ContinuousPart
 from .simulate import _positive, rest_state
 
@@ -140,7 +140,7 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
     h_min : float, default 1e-12
         A member whose step falls below this [s] is stopped with an error.
     compiled : bool, optional
-        True: the continuous part as compiled C (:mod:`pmctl.codegen.continuous`),
+        True: the continuous part as compiled C (:func:`pmctl.codegen.compile_continuous`),
         an error if it has no compiled form; False: in Python; default compiled
         where it can be (its blocks are plant, friction and valve and a C
         compiler is found). Both integrate with the same DOP853 steps.

@@ -1,4 +1,4 @@
-"""The fast engine of :func:`~pmctl.sampled.simulate_sampled`: only the continuous blocks move.
+"""The fast engines of :func:`~pmctl.sampled.simulate_sampled`: only the continuous blocks move.
 
 Today's sampled-data simulation (``engine="reference"``) evaluates the whole
 loop at every right-hand side between two samples, observer and controller
@@ -13,13 +13,20 @@ a time-varying load).
 and evaluates it alone, with the same block functions and the same inputs, in
 the order :class:`~pmctl.engine.CompiledLoop` uses; the held outputs of the
 digital blocks are constants of each interval. :func:`simulate_sampled_fast`
-integrates the intervals with the reference's solver steps: LSODA through one
-call of the compiled ODEPACK code per interval (``scipy.integrate.odeint`` with
-the next sample as critical time), which takes the steps ``solve_ivp`` takes
-from Python one at a time; any other method through ``solve_ivp`` itself. The
-samples, the digital blocks (or a compiled controller) and the record are the
-reference's own loop, with only the integrator between samples replaced. The
-samples therefore equal the reference's to the last bit; the tests check it.
+integrates the intervals in one of two ways:
+
+* compiled (the default where it can be): the part rendered as C from the
+  templates of :mod:`pmctl.codegen` with a DOP853 integrator, one call per
+  interval (:func:`pmctl.codegen.compile_continuous`); within 1e-9 m of the
+  reference on the paper's loops, the tests check it;
+* in Python: LSODA through one call of the compiled ODEPACK code per interval
+  (``scipy.integrate.odeint`` with the next sample as critical time), which
+  takes the steps ``solve_ivp`` takes from Python one at a time, or any other
+  method through ``solve_ivp`` itself. The samples then equal the reference's
+  to the last bit.
+
+The samples, the digital blocks (or a compiled controller) and the record are
+the reference's own loop, with only the integrator between samples replaced.
 :mod:`pmctl.sampled_batch` uses the same part for many members.
 """
 
@@ -169,17 +176,17 @@ def _lsoda(rhs, x, t0, t1, rtol, atol):
 
 
 def compiled_part(part):
-    """The compiled form of ``part`` (:mod:`pmctl.codegen.continuous`), or None.
+    """The compiled form of ``part`` (:func:`pmctl.codegen.compile_continuous`), or None.
 
-    None when a block of the part has no compiled form or no C compiler is found;
-    the Python engine then runs instead.
+    None when a block of the part has no compiled form, no C compiler is found or
+    no cache folder is writable; the Python engine then runs instead.
     """
     from .codegen.compiler import CompilerError  # noqa: PLC0415 - only where loops run
     from .codegen.continuous import UnsupportedPart, compile_continuous  # noqa: PLC0415
 
     try:
         return compile_continuous(part)
-    except (UnsupportedPart, CompilerError):
+    except (UnsupportedPart, CompilerError, OSError):
         return None
 
 
@@ -213,9 +220,12 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
         Tolerances between samples.
     compiled : bool, optional
         True: the continuous part as compiled C with DOP853
-        (:mod:`pmctl.codegen.continuous`), a ValueError if it has no compiled
-        form; False: the Python part; default compiled where it can be (its
-        blocks have compiled forms, a C compiler is found, no ``method``).
+        (:func:`pmctl.codegen.compile_continuous`); an
+        :class:`~pmctl.codegen.UnsupportedPart` (a ValueError) names a block
+        without a compiled form, a :class:`~pmctl.codegen.CompilerError` says
+        there is no compiler. False: the Python part. Default: compiled where
+        it can be (its blocks have compiled forms, a C compiler is found, no
+        ``method``).
 
     Returns
     -------

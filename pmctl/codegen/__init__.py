@@ -7,20 +7,29 @@ blocks' parameters. :func:`build` compiles it with the system's C compiler and
 loads it; ``simulate_sampled(loop, digital=compiled)`` runs the compiled
 controller in place of the Python blocks (software in the loop, SIL).
 :func:`export_fmu` wraps the same C as an FMI 2.0 Co-Simulation FMU.
+
+:func:`compile_continuous` does the other half of a sampled loop: the plant,
+friction and valve between two samples, with the integrator, compiled once per
+loop structure; :func:`pmctl.sampled.simulate_sampled` and
+:func:`~pmctl.sampled.simulate_sampled_batch` run on it where they can.
 """
 
 from .compiler import STATUS, CompiledController, CompilerError, StepResult, build, find_compiler
+from .continuous import CompiledContinuousPart, UnsupportedPart, compile_continuous
 from .fmu import export_fmu
 from .generate import REALS, GeneratedCode, generate_c
 
 __all__ = [
     "REALS",
     "STATUS",
+    "CompiledContinuousPart",
     "CompiledController",
     "CompilerError",
     "GeneratedCode",
     "StepResult",
+    "UnsupportedPart",
     "build",
+    "compile_continuous",
     "export_fmu",
     "find_compiler",
     "generate_c",

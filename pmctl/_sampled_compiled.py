@@ -1,7 +1,7 @@
 """The sampled batch with its continuous part compiled: every member at the same sample.
 
 :func:`~pmctl.sampled_batch.simulate_sampled_batch` runs here when the loop's
-continuous part has a compiled form (:mod:`pmctl.codegen.continuous`). The
+continuous part has a compiled form (:func:`pmctl.codegen.compile_continuous`). The
 compiled code takes each member over an interval with its own DOP853 steps, so
 all members can meet at every sample: one sample pass of the Python digital
 blocks serves them all, then one call integrates them all to the next sample.
@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .codegen.continuous import STEP_STATUS
-
 __all__ = ["run_compiled"]
 
 
@@ -29,11 +27,13 @@ def run_compiled(run, X, code, threads):
         The batch: its digital blocks, continuous part, record and tolerances.
     X : numpy.ndarray
         Initial states, (nstates, N); advanced in place.
-    code : pmctl.codegen.continuous.CompiledContinuousPart
+    code : pmctl.codegen.CompiledContinuousPart
         The compiled continuous part.
     threads : int
         Threads the intervals are shared over.
     """
+    from .codegen.continuous import STEP_STATUS  # noqa: PLC0415 - codegen only where it runs
+
     live = np.arange(X.shape[1])
     run.bind(live)
     params = code.parameters(live.size)
