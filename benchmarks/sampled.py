@@ -15,7 +15,8 @@ ratios are of medians measured in one run, on one machine.
 
 Engines of one run: "fast" (the default; the continuous part compiled, pmctl.codegen), "python"
 (the same part in Python, LSODA) and "reference" (the whole loop through solve_ivp). The batch
-runs compiled on every core (``threads`` default); the Python batch is timed on N / 20 members.
+runs compiled on every core (``threads`` default), median of ``--repeat`` runs as the single
+runs; the Python batch is timed once, on N / 20 members.
 The first compiled run builds the C code (cached on disk afterwards); it is not timed.
 """
 
@@ -59,7 +60,7 @@ def measure(repeat=3, n=1000, c2=600.0, checks=4):
     plants = draw_plants(n, 0.1, seed=0)
     plants["ndo.c2"] = np.full(n, c2)
     generic = paper_loop("pbcndo", "C")
-    t_batch, batch = median_time(lambda: simulate_sampled_batch(generic, plants), 1)
+    t_batch, batch = median_time(lambda: simulate_sampled_batch(generic, plants), repeat)
     few = max(1, n // 20)
     t_python_batch, _ = median_time(lambda: simulate_sampled_batch(
         generic, {k: v[:few] for k, v in plants.items()}, compiled=False), 1)

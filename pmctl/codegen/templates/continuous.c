@@ -24,8 +24,12 @@ enum { ${PREFIX}_OK = 0, ${PREFIX}_BAD_PARAMS = 1, ${PREFIX}_STEP_TOO_SMALL = 2,
 
 /* tanh(u), its last argument and value kept per thread: the plant's damping blend and the
  * friction both smooth sign(v) by tanh(v / scale), by default on the same scale, so that
- * one evaluation serves both. */
-static __thread real ${prefix}_tanh_u = NAN, ${prefix}_tanh_value = NAN;
+ * one evaluation serves both. (The initial-exec model reaches the thread's copy without a
+ * call; a process that cannot give it room fails to load the library, and the Python
+ * engine runs.) */
+#define TLS __thread __attribute__((tls_model("initial-exec")))
+static TLS real ${prefix}_tanh_u = NAN;
+static TLS real ${prefix}_tanh_value = NAN;
 
 static real ${prefix}_tanh(real u)
 {
