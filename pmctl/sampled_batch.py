@@ -36,7 +36,7 @@ from ._sampled_compiled import run_compiled
 from ._sampled_loop import DigitalBlocks, digital_names, plant_x_index
 from .batch import BatchResponse, _member_params
 from .engine import CompiledLoop
-from .sampled_fast import ContinuousPart
+from .sampled_fast import ContinuousPart, compiled_part
 from .simulate import _positive, rest_state
 
 __all__ = ["SAMPLED_BATCH_DEFAULTS", "simulate_sampled_batch"]
@@ -143,7 +143,7 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
         True: the continuous part as compiled C (:func:`pmctl.codegen.compile_continuous`),
         an error if it has no compiled form; False: in Python; default compiled
         where it can be (its blocks are plant, friction and valve and a C
-        compiler is found). Both integrate with the same DOP853 steps.
+        compiler is found). Both integrate with DOP853 and its step-size control.
     threads : int, optional
         Threads the compiled part splits the members over (it runs without the
         interpreter lock; the result does not depend on the number); default
@@ -219,7 +219,7 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
             raise ValueError(f"seeds must give one seed per member ({n}), got shape "
                              f"{seeds.shape}")
         run.sensor = _Sensor(sensor, seeds, n_samples)
-    code = _compiled(part, compiled)
+    code = compiled_part(part, compiled)
     if code is None:
         run.integrate(X)
     else:
@@ -227,20 +227,6 @@ def simulate_sampled_batch(sys, params, T=10.0, *, Ts=0.01, digital=None, sensor
                      else max(1, int(threads)))
     return BatchResponse(run.times, run.outputs, run.states, list(sys.output_labels),
                          list(sys.state_labels), varied, run.errors, run.steps)
-
-
-def _compiled(part, compiled):
-    """The compiled continuous part the batch runs with, or None for the Python one."""
-    if compiled is False:
-        return None
-    from .sampled_fast import compiled_part  # noqa: PLC0415 - codegen only where it runs
-
-    code = compiled_part(part)
-    if code is None and compiled:
-        from .codegen.continuous import compile_continuous  # noqa: PLC0415
-
-        compile_continuous(part)            # raises with the reason
-    return code
 
 
 class _Run:

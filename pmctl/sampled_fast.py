@@ -39,7 +39,7 @@ from scipy.integrate import ODEintWarning, odeint, solve_ivp
 
 from ._sampled_loop import run_sampled
 
-__all__ = ["ContinuousPart", "simulate_sampled_fast"]
+__all__ = ["ContinuousPart", "compiled_part", "simulate_sampled_fast"]
 
 
 class ContinuousPart:
@@ -175,18 +175,30 @@ def _lsoda(rhs, x, t0, t1, rtol, atol):
     return out[-1], info["message"] == "Integration successful.", info["message"]
 
 
-def compiled_part(part):
+def compiled_part(part, compiled=None):
     """The compiled form of ``part`` (:func:`pmctl.codegen.compile_continuous`), or None.
 
-    None when a block of the part has no compiled form, no C compiler is found or
-    no cache folder is writable; the Python engine then runs instead.
+    Parameters
+    ----------
+    part : ContinuousPart
+        The continuous part of a sampled loop.
+    compiled : bool, optional
+        True: the compiled form or the reason it cannot be made, raised
+        (:class:`~pmctl.codegen.UnsupportedPart`, :class:`~pmctl.codegen.CompilerError`,
+        OSError); False: None; default the compiled form where it can be made,
+        else None (a block without a compiled form, no C compiler, no writable
+        cache folder), and the Python part runs.
     """
+    if compiled is False:
+        return None
     from .codegen.compiler import CompilerError  # noqa: PLC0415 - only where loops run
     from .codegen.continuous import UnsupportedPart, compile_continuous  # noqa: PLC0415
 
     try:
         return compile_continuous(part)
     except (UnsupportedPart, CompilerError, OSError):
+        if compiled:
+            raise
         return None
 
 
@@ -264,13 +276,7 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
 def _fast_interval(loop, digital_steps, method, rtol, atol, compiled):
     """The fast engine's integrator of an interval: the continuous part alone."""
     part = ContinuousPart(loop, [s.block.name for s in digital_steps])
-    code = None
-    if compiled or (compiled is None and method is None):
-        code = compiled_part(part)
-        if code is None and compiled:
-            from .codegen.continuous import compile_continuous  # noqa: PLC0415
-
-            compile_continuous(part)        # raises with the reason
+    code = None if method is not None else compiled_part(part, compiled)
     if code is not None:
         return _compiled_interval(part, code, rtol, atol)
     method = method or "LSODA"
