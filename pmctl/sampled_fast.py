@@ -188,6 +188,11 @@ def compiled_part(part, compiled=None):
         OSError); False: None; default the compiled form where it can be made,
         else None (a block without a compiled form, no C compiler, no writable
         cache folder), and the Python part runs.
+
+    Returns
+    -------
+    pmctl.codegen.CompiledContinuousPart or None
+        The compiled part, or None for the Python one.
     """
     if compiled is False:
         return None

@@ -276,6 +276,15 @@ class CompiledContinuousPart:
 
     Use :func:`compile_continuous` to make one.
 
+    Parameters
+    ----------
+    part : pmctl.sampled_fast.ContinuousPart
+        The part it was compiled from.
+    layout : object
+        Where each block finds its states, inputs, outputs and parameters.
+    library : ctypes.CDLL
+        The loaded library.
+
     Attributes
     ----------
     keys : list of str
