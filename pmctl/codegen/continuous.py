@@ -282,8 +282,8 @@ class CompiledContinuousPart:
         The part it was compiled from.
     layout : object
         Where each block finds its states, inputs, outputs and parameters.
-    library : ctypes.CDLL
-        The loaded library.
+    library : object
+        The loaded shared library (a ``ctypes.CDLL``).
 
     Attributes
     ----------
