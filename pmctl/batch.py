@@ -162,9 +162,8 @@ def _hermite(s, h, y0, f0, y1, f1):
             + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * f1)
 
 
-def simulate_batch(sys, params, T=10.0, *, dt=0.01, x0=None, rtol=BATCH_SOLVER_DEFAULTS["rtol"],
-                   atol=BATCH_SOLVER_DEFAULTS["atol"], max_step=BATCH_SOLVER_DEFAULTS["max_step"],
-                   h_min=1e-10):
+def simulate_batch(sys, params, T=10.0, *, dt=None, x0=None, rtol=None, atol=None,
+                   max_step=None, h_min=None, Ts=None, **sampled):
     """Simulate N members of one loop together, each with its own parameters.
 
     Parameters
@@ -178,18 +177,28 @@ def simulate_batch(sys, params, T=10.0, *, dt=0.01, x0=None, rtol=BATCH_SOLVER_D
         members), or a list of N override dicts. Keys as ``sys.params``.
     T : float, default 10.0
         End time [s].
-    dt : float, default 0.01
-        Output interval [s].
+    dt : float, optional
+        Output interval [s], default 0.01 (a sampled run outputs at its samples).
     x0 : array, optional
         Initial states, shape (nstates, N); default each member's
         :func:`~pmctl.rest_state`.
-    rtol, atol : float, default 1e-4, 1e-7
-        Per-member error tolerances (RMS over the member's states, as scipy).
-    max_step : float, default 0.1
-        Largest step [s] (the output grid is interpolated, so steps may be
-        longer than ``dt``).
-    h_min : float, default 1e-10
-        A member whose step falls below this [s] is stopped with an error.
+    rtol, atol : float, optional
+        Per-member error tolerances (RMS over the member's states, as scipy);
+        default 1e-4, 1e-7, sampled 1e-9, 1e-12.
+    max_step : float, optional
+        Largest step [s], default 0.1 (the output grid is interpolated, so
+        steps may be longer than ``dt``); sampled the sample period.
+    h_min : float, optional
+        A member whose step falls below this [s] is stopped with an error;
+        default 1e-10, sampled 1e-12.
+    Ts : float, optional
+        Sample period [s]: the loop's controller and observer run every ``Ts``
+        and hold their outputs in between, as
+        :func:`pmctl.sampled.simulate_sampled_batch` runs them (the same call).
+    **sampled
+        With ``Ts``, the other keywords of
+        :func:`~pmctl.sampled.simulate_sampled_batch` (``digital``,
+        ``sensor``, ``seeds``, ``compiled``, ``threads``).
 
     Returns
     -------
@@ -203,7 +212,10 @@ def simulate_batch(sys, params, T=10.0, *, dt=0.01, x0=None, rtol=BATCH_SOLVER_D
     ValueError
         Bad parameters (for any member), or a block function that raises
         (for example H1 <= 0 in one member): the batch as a whole stops;
-        :func:`pmctl.studies.monte_carlo` then isolates that member.
+        :func:`pmctl.studies.monte_carlo` then isolates that member. Both
+        ``Ts`` and ``dt``.
+    TypeError
+        A keyword of the sampled batch without ``Ts``.
 
     Examples
     --------
@@ -213,10 +225,29 @@ def simulate_batch(sys, params, T=10.0, *, dt=0.01, x0=None, rtol=BATCH_SOLVER_D
     >>> batch = simulate_batch(closed_loop("pbcndo"), {"plant.M": np.array([2.5, 3.0, 3.5])}, T=1.0)
     >>> batch.signal("e").shape
     (3, 101)
+    >>> sampled = simulate_batch(closed_loop("pbcndo"), {"plant.M": [2.5, 3.5]}, T=1.0, Ts=0.01)
+    >>> sampled.time.size
+    101
     """
+    if Ts is not None:
+        if dt is not None:
+            raise ValueError("a sampled batch (Ts given) outputs at its samples: pass Ts or dt, "
+                             "not both")
+        from .sampled_batch import simulate_sampled_batch  # noqa: PLC0415 - it imports this
+
+        given = {"x0": x0, "rtol": rtol, "atol": atol, "max_step": max_step, "h_min": h_min}
+        return simulate_sampled_batch(sys, params, T, Ts=Ts, **sampled,
+                                      **{k: v for k, v in given.items() if v is not None})
+    if sampled:
+        raise TypeError(f"simulate_batch got {sorted(sampled)}, which only a sampled batch "
+                        "(Ts given) takes")
     T = _positive("end time T", T, "s")
-    dt = _positive("output interval dt", dt, "s")
-    max_step = _positive("max_step", max_step, "s")
+    dt = _positive("output interval dt", 0.01 if dt is None else dt, "s")
+    max_step = _positive("max_step", BATCH_SOLVER_DEFAULTS["max_step"] if max_step is None
+                         else max_step, "s")
+    rtol = BATCH_SOLVER_DEFAULTS["rtol"] if rtol is None else rtol
+    atol = BATCH_SOLVER_DEFAULTS["atol"] if atol is None else atol
+    h_min = 1e-10 if h_min is None else h_min
     varied, n = _member_params(sys, params)
     check_params(sys, varied)
     loop = CompiledLoop(sys)

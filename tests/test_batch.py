@@ -5,6 +5,7 @@ import pytest
 
 from pmctl import closed_loop, friction, metrics, muscle_plant, signal, simulate
 from pmctl.batch import batch_metrics, simulate_batch
+from pmctl.sampled import position_sensor, simulate_sampled_batch
 from pmctl.studies import draw_plants
 
 
@@ -84,3 +85,18 @@ def test_signal_lookup(batch):
     assert batch.n == 8
     with pytest.raises(ValueError, match="batch has no signal 'y'"):
         batch.signal("y")
+
+
+def test_a_sample_period_makes_the_batch_sampled():
+    loop = closed_loop("pbcndo")
+    members = {"plant.M": [2.8, 3.3]}
+    sampled = simulate_batch(loop, members, T=0.3, Ts=0.01, sensor=position_sensor(1e-5, 1e-5),
+                             seeds=[1, 2])
+    direct = simulate_sampled_batch(loop, members, T=0.3, Ts=0.01,
+                                    sensor=position_sensor(1e-5, 1e-5), seeds=[1, 2])
+    assert np.array_equal(sampled.states, direct.states)
+    assert np.array_equal(sampled.time, np.arange(31) * 0.01)
+    with pytest.raises(ValueError, match="pass Ts or dt, not both"):
+        simulate_batch(loop, members, T=0.3, Ts=0.01, dt=0.01)
+    with pytest.raises(TypeError, match=r"\['sensor'\], which only a sampled batch"):
+        simulate_batch(loop, members, T=0.3, sensor=position_sensor())
