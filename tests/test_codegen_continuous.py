@@ -84,6 +84,15 @@ def test_parameters_come_from_the_bound_loop():
     assert values[:, code.keys.index("plant.M")].tolist() == [2.0, 4.0]
     assert values[:, code.keys.index("friction.coulomb")].tolist() == [3.0, 3.0]
     assert values[0, code.keys.index("plant.F0")] == loop.params["plant.F0"]
+    y = np.zeros((2, compiled_loop._nout + 1))
+    kw = {"rtol": 1e-9, "atol": 1e-12, "max_step": 0.01, "h_min": 1e-12}
+    with pytest.raises(ValueError, match=r"x must be a C-contiguous float64 array of shape "
+                                         r"\(2, 2\), got float64 \(2, 3\)"):
+        code.integrate(0.0, 0.01, np.zeros((2, 3)), y, values, **kw)
+    with pytest.raises(ValueError, match=r"params must be .* of shape \(2, 16\)"):
+        code.integrate(0.0, 0.01, np.zeros((2, 2)), y, values[:, :3].copy(), **kw)
+    with pytest.raises(ValueError, match="steps must be an int64 array of 2 members"):
+        code.integrate(0.0, 0.01, np.zeros((2, 2)), y, values, steps=np.zeros(2), **kw)
 
 
 @pytest.mark.usefixtures("compiler")

@@ -21,7 +21,9 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import string
+import sys
 import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -251,7 +253,9 @@ def compile_continuous(part, *, cc=None):
     """
     source, layout = continuous_source(part)
     cc = cc or find_compiler()
-    digest = hashlib.sha256(" ".join([source, *FLAGS, str(cc)]).encode()).hexdigest()[:16]
+    # a cache folder may be shared by machines: their compiler and platform are in the key
+    key = [source, *FLAGS, str(cc), sys.platform, platform.machine()]
+    digest = hashlib.sha256(" ".join(key).encode()).hexdigest()[:16]
     with _lock:
         if digest not in _loaded:
             folder = cache_directory()
@@ -351,6 +355,7 @@ class CompiledContinuousPart:
         """
         x, params = np.ascontiguousarray(x, float), np.ascontiguousarray(params, float)
         y = np.array(y, dtype=float, order="C")
+        self._check(x, y, params, x.shape[0])
         dx = np.zeros_like(x)
         status = np.zeros(x.shape[0], np.int32)
         self._derivatives(x.shape[0], t, x.ctypes.data, y.ctypes.data, params.ctypes.data,
@@ -385,6 +390,9 @@ class CompiledContinuousPart:
             Status per member (:data:`STEP_STATUS`).
         """
         n = x.shape[0]
+        self._check(x, y, params, n)
+        if steps is not None and (steps.shape != (n,) or steps.dtype != np.int64):
+            raise ValueError(f"steps must be an int64 array of {n} members")
         status = np.zeros(n, np.int32)
         steps = np.zeros(n, np.int64) if steps is None else steps
         counter = np.zeros(1, np.int64)       # the next member, shared by the threads
@@ -401,6 +409,17 @@ class CompiledContinuousPart:
         for helper in helpers:
             helper.result()
         return status
+
+    def _check(self, x, y, params, n):
+        """The arrays the compiled code writes and reads: shapes, dtype, layout."""
+        for name, array, width in (("x", x, self._nx), ("y", y, self._ny),
+                                   ("params", params, len(self.keys))):
+            if (array.shape != (n, width) or array.dtype != np.float64
+                    or not array.flags.c_contiguous):
+                raise ValueError(f"{name} must be a C-contiguous float64 array of shape "
+                                 f"({n}, {width}), got {array.dtype} {array.shape}")
+        if not x.flags.writeable:
+            raise ValueError("x must be writeable: the states at t1 are written into it")
 
     def _pool(self, threads):
         """The part's thread pool of ``threads`` workers, made once."""
