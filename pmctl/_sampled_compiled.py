@@ -32,7 +32,7 @@ def run_compiled(run, X, code, threads):
     threads : int
         Threads the intervals are shared over.
     """
-    from .codegen.continuous import STEP_STATUS  # noqa: PLC0415 - codegen only where it runs
+    from .codegen.continuous import step_failure  # noqa: PLC0415 - codegen only where it runs
 
     live = np.arange(X.shape[1])
     run.bind(live)
@@ -55,9 +55,7 @@ def run_compiled(run, X, code, threads):
         failed = status != 0
         if failed.any():
             for i in np.flatnonzero(failed):
-                reason = (f"step size fell below {run.h_min:g} s" if status[i] == 2
-                          else STEP_STATUS[int(status[i])])
-                run.errors[live[i]] = f"{reason} between t = {t0:.4g} and {t1:.4g} s"
+                run.errors[live[i]] = step_failure(status[i], run.h_min, t0, t1)
             live, X, params = live[~failed], X[:, ~failed], params[~failed]
             if live.size:
                 run.bind(live)

@@ -41,6 +41,9 @@ from ._sampled_loop import run_sampled
 
 __all__ = ["ContinuousPart", "compiled_part", "simulate_sampled_fast"]
 
+#: Smallest step [s] of the compiled part in one run, below which the run fails.
+_H_MIN = 1e-12
+
 
 class ContinuousPart:
     r"""The blocks of a sampled loop that move between samples, evaluated on their own.
@@ -302,7 +305,7 @@ def _fast_interval(loop, digital_steps, method, rtol, atol, compiled):
 
 def _compiled_interval(part, code, rtol, atol):
     """An interval of one run through the compiled part (its parameters read at the first)."""
-    from .codegen.continuous import STEP_STATUS  # noqa: PLC0415
+    from .codegen.continuous import step_failure  # noqa: PLC0415
 
     bound = []
 
@@ -311,9 +314,9 @@ def _compiled_interval(part, code, rtol, atol):
             bound.append(code.parameters(1))
         xc = np.ascontiguousarray(x[code.rows]).reshape(1, -1)
         status = code.integrate(t0, t1, xc, part.hold(held).reshape(1, -1), bound[0],
-                                rtol=rtol, atol=atol, max_step=t1 - t0, h_min=1e-12)
+                                rtol=rtol, atol=atol, max_step=t1 - t0, h_min=_H_MIN)
         x_next = x.copy()
         x_next[code.rows] = xc[0]
-        return x_next, status[0] == 0, STEP_STATUS[int(status[0])]
+        return x_next, status[0] == 0, step_failure(status[0], _H_MIN, t0, t1)
 
     return interval

@@ -22,7 +22,6 @@ import ctypes
 import hashlib
 import os
 import platform
-import string
 import sys
 import tempfile
 import threading
@@ -33,15 +32,23 @@ import numpy as np
 from scipy.integrate import DOP853
 
 from .. import __version__
-from .blocks import Part
+from .blocks import Part, _law
 from .compiler import FLAGS, _library_suffix, compile_c, find_compiler
-from .generate import TEMPLATES, _literals, _weight
+from .generate import _literals, _template, _weight
 
-__all__ = ["STEP_STATUS", "CompiledContinuousPart", "UnsupportedPart", "compile_continuous"]
+__all__ = ["STEP_STATUS", "CompiledContinuousPart", "UnsupportedPart", "compile_continuous",
+           "step_failure"]
 
 #: Meaning of the status codes of an interval, per member.
 STEP_STATUS = {0: "ok", 1: "spring lines parallel but distinct (Km1 = Kn1, Km0 != Kn0)",
                2: "step size fell below h_min", 3: "the state went non-finite"}
+
+
+def step_failure(status, h_min, t0, t1):
+    """Why a member's interval from ``t0`` to ``t1`` [s] failed, from its status code."""
+    reason = (f"step size fell below {h_min:g} s" if status == 2
+              else STEP_STATUS[int(status)])
+    return f"{reason} between t = {t0:.4g} and {t1:.4g} s"
 
 _PREFIX = "pmcp"
 #: Members the compiled code advances together (their evaluations overlap in the processor).
@@ -53,19 +60,6 @@ _lock = threading.Lock()
 
 class UnsupportedPart(ValueError):
     """The continuous part holds a block (or a wiring) the compiled engine does not know."""
-
-
-def _template(name):
-    return string.Template((TEMPLATES / name).read_text())
-
-
-def _array(values):
-    return ", ".join(repr(float(v)) for v in np.ravel(values))
-
-
-def _law(block):
-    info = getattr(block, "pmctl_block", None)
-    return None if info is None else info.options.get("law")
 
 
 class _Layout:

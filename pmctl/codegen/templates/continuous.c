@@ -251,5 +251,4 @@ ${step}        for (l = 0; l < LANES; l++) {
             }
         }
     }
-    (void)i;
 }
