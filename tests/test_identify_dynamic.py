@@ -29,7 +29,7 @@ from pmctl.identify import (
     synthetic_record,
     synthetic_static,
 )
-from pmctl.identify._output_error import _input_noise
+from pmctl.identify._output_error import MODE_LIMIT, noise_modes, pressure_response
 from pmctl.identify.dynamic import _lowpass
 
 DAMPING = ("B0i", "B1i", "B0d", "B1d")
@@ -127,24 +127,28 @@ def test_plot_and_bad_arguments():
         fit_dynamic(uneven, M=3.0, static="C", free=("B0i",))
     with pytest.raises(ValueError, match="the spring law is one line"):
         fit_dynamic(record, M=3.0, static=MUSCLES[1][1], free=("Kn0",))
-    with pytest.raises(ValueError, match="realisations must be an integer >= 10, got 5"):
+    with pytest.raises(ValueError, match=r"realisations must be None \(exact\) or an integer "
+                                         ">= 10, got 5"):
         fit_dynamic(record, M=3.0, static="C", free=("B0i",), realisations=5)
 
 
 def test_pressure_noise_moves_the_estimates_as_the_covariance_propagates_it():
-    # The pressure-noise part of the covariance is E[d d^T] over realisations of
-    # d = -(J^T J)^-1 J^T dr, dr the residual's change under filtered noise. That is right
-    # only if the estimates respond to the noise linearly; a refit on a record with one such
-    # noise added is how they really respond.
+    # The pressure-noise part of the covariance is E[d d^T] over the filtered noise, with
+    # d = -(J^T J)^-1 J^T dr, dr the residual's change under it. That is right only if
+    # the estimates respond to the noise linearly; a refit on a record with one such noise
+    # added is how they really respond.
     sigma, seed = 1e3, 7
     base = [measurement_noise(r, {"x": 10e-6}, seed=i) for i, r in enumerate(records(-1))]
     fit0 = fit_dynamic(base, M=[3.0, 6.0], static="C", pressure_noise=sigma)
-    rng = np.random.default_rng(seed)          # the draws of _input_noise with 1 realisation
-    noisy = [{**r, "P": r["P"] + rng.normal(0.0, sigma, r["P"].size)} for r in base]
+    rng = np.random.default_rng(seed)
+    draws = [rng.normal(0.0, sigma, r["P"].size) for r in base]
+    noisy = [{**r, "P": r["P"] + d} for r, d in zip(base, draws, strict=True)]
     fit1 = fit_dynamic(noisy, M=[3.0, 6.0], static="C", pressure_noise=None)
     problem, solution = fit0._problem, fit0._solution
-    dr = _input_noise(problem, solution, [sigma, sigma],
-                      lambda n, t: _lowpass(n, t, fit0.pressure_cutoff), 1, seed)[:, 0]
+    dr = np.concatenate([pressure_response(problem, solution, r,
+                                           _lowpass(d, rec["t"], fit0.pressure_cutoff)[None])
+                         for r, (rec, d) in enumerate(zip(problem.records, draws,
+                                                          strict=True))])[:, 0]
     predicted = -np.linalg.lstsq(solution.jacobian, dr, rcond=None)[0][:len(DAMPING)]
     moved = np.array([fit1.coeffs[k] - fit0.coeffs[k] for k in DAMPING])
     stderr = np.array([fit0.stderr[k] for k in DAMPING])     # pressure noise included
@@ -152,6 +156,36 @@ def test_pressure_noise_moves_the_estimates_as_the_covariance_propagates_it():
     assert largest > 0.5                                       # the noise does move them
     # equal to first order: what is left is second order, a per cent or so of the move
     np.testing.assert_allclose(moved / stderr, predicted / stderr, atol=0.05 * largest)
+
+
+def test_noise_modes_sum_to_the_filtered_noise_covariance():
+    # F F^T, F the fit's filter as a matrix (its response to each unit sample), is the
+    # covariance of filtered unit white noise; the kept modes must sum to it
+    t = np.arange(1500) * 1e-3
+    cutoff = 12.0
+    F = _lowpass(np.eye(t.size), t, cutoff).T             # column i: response to sample i
+    exact = F @ F.T
+    modes = noise_modes(t, cutoff, lambda v, tt: _lowpass(v, tt, cutoff))
+    assert modes.shape == (int(2 * 1.499 * MODE_LIMIT * cutoff) + 1, t.size)   # 72 of 1500
+    error = modes.T @ modes - exact
+    # all but the filter's start-up at the ends, a few 1e-3 of the first samples' variance
+    assert np.linalg.norm(error) < 1e-3 * np.linalg.norm(exact)
+    assert np.max(np.abs(np.diag(error))) < 5e-3 * np.max(np.diag(exact))
+
+
+@pytest.mark.slow
+def test_exact_pressure_noise_covariance_agrees_with_noise_draws():
+    # the exact sum over modes against 1500 filtered draws, whose standard errors carry a
+    # Monte Carlo error of 1 / sqrt(3000) = 1.8 %: within 4 of those
+    base = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(records(-1))]
+    exact, drawn = (fit_dynamic(base, M=[3.0, 6.0], static="C", realisations=n)
+                    for n in (None, 1500))
+    assert exact.coeffs["B0i"] == drawn.coeffs["B0i"]          # same fit, other intervals
+    for key in DAMPING:
+        assert exact.stderr[key] == pytest.approx(drawn.stderr[key], rel=0.073), key
+    # and the pressure noise is a large part of them: without it they are much narrower
+    without = fit_dynamic(base, M=[3.0, 6.0], static="C", pressure_noise=None)
+    assert max(without.stderr[k] / exact.stderr[k] for k in DAMPING) < 0.7
 
 
 @pytest.mark.slow

@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.fft import idct
 from scipy.optimize import least_squares
 from scipy.signal import savgol_coeffs, savgol_filter
 
@@ -289,35 +290,107 @@ def pressure_noise_level(raw, filtered, dt):
     return math.sqrt(float(np.mean(power[f > 0.25 / dt])) / removed.size)
 
 
-def _input_noise(problem, solution, noise, smooth, realisations, seed):
-    """Weighted change of the residual under pressure-noise realisations (n x realisations)."""
+#: The filter's cosine modes kept in the pressure-noise covariance: those below this multiple
+#: of its cutoff. Above it, the order-8 Butterworth filter run forward and backward passes
+#: under 1.6e-5 of a mode (|H|^2 = 1 / (1 + 2^16) at twice the cutoff).
+MODE_LIMIT = 2.0
+
+#: Members of one stacked replay when propagating pressure noise (bounds its memory).
+_CHUNK = 256
+
+
+def noise_modes(t, cutoff, smooth):
+    """Filtered cosine modes whose outer products sum to the filtered white noise's covariance.
+
+    White noise of unit variance on a record's N samples has covariance I = C^T C
+    for any orthonormal basis C; through the fit's linear filter F its covariance
+    is therefore exactly F F^T = sum_k (F c_k)(F c_k)^T. The basis here is the
+    orthonormal DCT-I (rows c_k: k half-periods of a cosine over the record,
+    symmetric about the first and the last sample, as the filter's even
+    extension is), in which F is nearly diagonal: it removes the modes above its
+    cutoff, so the sum is kept for the frequencies k / (2 (N - 1) dt) up to
+    :data:`MODE_LIMIT` times the cutoff, about 4 T f_c + 1 modes for a record of
+    T seconds. What is left out is the filter's start-up transient at the
+    record's ends: about 2e-3 of the noise variance of the first and last
+    samples, 3e-4 of the whole covariance.
+
+    Returns
+    -------
+    numpy.ndarray
+        Rows F c_k [unit noise], shape (modes, N).
+    """
+    n = t.size
+    duration = (n - 1) * float(np.mean(np.diff(t)))
+    count = min(n, math.floor(2.0 * duration * MODE_LIMIT * cutoff) + 1)
+    return smooth(idct(np.eye(count, n), type=1, norm="ortho", axis=-1), t)
+
+
+def pressure_response(problem, solution, r, perturbations):
+    """Weighted change of record ``r``'s residual when its pressure moves by each row.
+
+    The fitted model replays the record's (filtered) pressure plus each row of
+    ``perturbations`` [Pa] (shape (m, N)); returns (model - fitted) / sigma_x,
+    shape (N, m).
+    """
     n_free = len(problem.free)
-    rng = np.random.default_rng(seed)
-    records, masses, x0, v0 = [], [], [], []
+    rec = problem.records[r]
     c = problem.coefficients(solution.values[:n_free])
+    x0, v0 = solution.values[n_free + 2 * r], solution.values[n_free + 2 * r + 1]
+    columns = []
+    for first in range(0, len(perturbations), _CHUNK):
+        rows = perturbations[first:first + _CHUNK]
+        records = [{"t": rec["t"], "P": rec["P"]}] + [
+            {"t": rec["t"], "P": np.clip(rec["P"] + row, 0.0, None)} for row in rows]
+        m = len(records)
+        xs = problem.simulate([c] * m, [x0] * m, [v0] * m, records=records,
+                              masses=[problem.masses[r]] * m)
+        columns += [(xs[1 + j][:, 0] - xs[0][:, 0]) / problem.sigma_x[r]
+                    for j in range(len(rows))]
+    return np.array(columns).T
+
+
+def _pressure_noise_part(problem, solution, inverse, noise, smooth, cutoff, realisations,
+                         seed):
+    """What the pressure noise adds: its covariance of the parameters, its unabsorbed RSS.
+
+    Record r's filtered noise has covariance sigma_r^2 F F^T. With ``realisations``
+    None, that is the exact sum over :func:`noise_modes`; otherwise it is estimated
+    from that many filtered draws (seeded by ``seed``). Each mode is replayed at the
+    amplitude of the filtered noise itself, the size the fit sees, and scaled back.
+    The estimates move by d = (J^T J)^-1 J^T dr; the residual keeps
+    |dr|^2 - dr^T J d of the change dr, which is therefore not white noise.
+    """
+    J = solution.jacobian
+    extra = np.zeros_like(inverse)
+    unabsorbed, offset = 0.0, 0
+    rng = np.random.default_rng(seed)
     for r, rec in enumerate(problem.records):
-        for k in range(realisations + 1):
-            extra = 0.0 if k == 0 else smooth(rng.normal(0.0, noise[r], rec["P"].size),
-                                               rec["t"])
-            records.append({"t": rec["t"], "P": np.clip(rec["P"] + extra, 0.0, None)})
-            masses.append(problem.masses[r])
-            x0.append(solution.values[n_free + 2 * r])
-            v0.append(solution.values[n_free + 2 * r + 1])
-    xs = problem.simulate([c] * len(records), x0, v0, records=records, masses=masses)
-    per = realisations + 1
-    dx = [np.concatenate([(xs[r * per + 1 + k][:, 0] - xs[r * per][:, 0]) / problem.sigma_x[r]
-                          for r in range(len(problem.records))]) for k in range(realisations)]
-    n_static = 0 if problem.static is None else problem.static["F"].size
-    return np.vstack([np.array(dx).T, np.zeros((n_static, realisations))])
+        n = rec["t"].size
+        if noise[r] > 0:
+            if realisations is None:
+                modes = noise_modes(rec["t"], cutoff, smooth)
+                size = noise[r] * math.sqrt(float(np.sum(modes**2)))
+                perturbations, scale, weight = size * modes, noise[r] / size, 1.0
+            else:
+                draws = rng.normal(0.0, noise[r], (realisations, n))
+                perturbations, scale, weight = smooth(draws, rec["t"]), 1.0, 1.0 / realisations
+            dr = scale * pressure_response(problem, solution, r, perturbations)
+            g = J[offset:offset + n].T @ dr                      # J^T dr
+            d_theta = np.where(np.isfinite(inverse), inverse, 0.0) @ g
+            extra += weight * (d_theta @ d_theta.T)
+            unabsorbed += weight * float(np.sum(dr**2) - np.sum(g * d_theta))
+        offset += n
+    return extra, unabsorbed
 
 
-def covariance(problem, solution, *, noise, smooth, realisations, seed, fixed=None):
+def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, fixed=None):
     """Covariance of all parameters of ``solution`` (coefficients, then initial states).
 
     ``noise`` is each record's pressure-noise standard deviation [Pa] (0: none),
-    ``smooth(values, t)`` the fit's pressure filter, ``realisations`` and ``seed``
-    the number and seed of its noise realisations (their defaults are
-    :func:`~pmctl.identify.fit_dynamic`'s); ``fixed`` = (keys, C) gives
+    ``smooth(values, t)`` the fit's pressure filter (along the last axis) and
+    ``cutoff`` its cutoff [Hz]; ``realisations`` None propagates the filtered noise's
+    exact covariance, an integer estimates it from that many draws seeded by
+    ``seed`` (see :func:`_pressure_noise_part`); ``fixed`` = (keys, C) gives
     coefficients held fixed with their covariance C.
     """
     J = solution.jacobian
@@ -335,10 +408,8 @@ def covariance(problem, solution, *, noise, smooth, realisations, seed, fixed=No
     # each part adds to the estimates' covariance what it moves them by, and to the residual
     # what the fit cannot absorb; the latter is not white noise, so it leaves s^2
     if any(noise):
-        dr = _input_noise(problem, solution, noise, smooth, realisations, seed)
-        d_theta = pseudo @ dr
-        extra += d_theta @ d_theta.T / realisations
-        explained += float(np.mean(np.sum((dr - J @ d_theta) ** 2, axis=0)))
+        extra, explained = _pressure_noise_part(problem, solution, inverse, noise, smooth,
+                                                cutoff, realisations, seed)
     if fixed is not None and len(fixed[0]):
         S = fixed_sensitivity(problem, solution, fixed[0])
         lam, V = np.linalg.eigh(fixed[1])

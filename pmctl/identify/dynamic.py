@@ -32,16 +32,17 @@ pressure held for a second or so (as :func:`~pmctl.identify.excitation`'s do),
 since the filter cannot know the pressure beyond the record's ends.
 
 What the filter leaves of the noise, below the cutoff, still moves the model:
-its effect on the estimates is propagated from noise realisations of the
-measured level (``pressure_noise``) into their covariance. The estimates move
-with the noise linearly (a refit on a record with a given noise moves them by
-the propagated amount to two digits), so the covariance is right up to the
-Monte Carlo error of a variance estimated from R realisations: its square
-root, the standard error, is off by about 1 / sqrt(2 R) relative. This part
-dominates the intervals of a joint fit, and at R = 100 an unlucky set of
-realisations left the spring coefficients' standard errors 13 % short on every
-fit (the seed is fixed, so the error is the same on every fit); the default of
-400 keeps it near 3.5 %.
+its effect on the estimates is propagated into their covariance. The filter is
+linear, so the filtered noise of level sigma (``pressure_noise``) has covariance
+sigma^2 F F^T, which is exactly the sum of (F c_k)(F c_k)^T over the record's
+orthonormal cosine modes c_k; all but the few hundred below twice the cutoff are
+filtered away. Each of those modes is replayed through the fitted model, and the
+estimates' covariance gets what the modes move them by. The estimates move with
+the noise linearly (a refit on a record with a given noise moves them by the
+propagated amount to two digits), so this part of the covariance has no
+sampling error. (``realisations`` estimates it from noise draws instead, as a
+check; the standard errors then carry a Monte Carlo error of about
+1 / sqrt(2 R) relative.)
 """
 
 from __future__ import annotations
@@ -77,6 +78,10 @@ __all__ = ["DEFAULT_FREE", "DynamicFit", "Validation", "fit_dynamic"]
 
 #: Coefficients :func:`fit_dynamic` fits unless told otherwise: the damping laws.
 DEFAULT_FREE = ("B0i", "B1i", "B0d", "B1d")
+
+#: Noise draws for the pressure-noise covariance of an unfiltered pressure, whose exact
+#: sum would need one replay per sample.
+_UNFILTERED_DRAWS = 400
 
 @dataclass(frozen=True)
 class Validation:
@@ -219,7 +224,10 @@ def natural_frequency(coeffs, P, M):
 
 
 def _lowpass(values, t, cutoff):
-    """``values`` through the zero-phase low-pass filter at ``cutoff`` [Hz] (None: unchanged)."""
+    """``values`` (along the last axis) through the zero-phase low-pass filter at ``cutoff`` [Hz].
+
+    None: unchanged.
+    """
     if cutoff is None:
         return values
     step = np.diff(t)
@@ -234,7 +242,7 @@ def _lowpass(values, t, cutoff):
     # start-up transients of tens of Pa deep inside the record), with the record mirrored
     # about its ends: the default odd extension pins the filtered pressure to the first
     # and last samples, noise included
-    pad = min(values.size - 1, math.ceil(5.0 * 2.0 * nyquist / cutoff))
+    pad = min(values.shape[-1] - 1, math.ceil(5.0 * 2.0 * nyquist / cutoff))
     return sosfiltfilt(sos, values, padtype="even", padlen=pad)
 
 
@@ -257,6 +265,13 @@ def _pressure_noise(setting, data, filtered, cutoff):
         raise ValueError(f"pressure_noise must be 'auto', None or a standard deviation > 0 Pa, "
                          f"got {setting!r}")
     return [float(setting)] * len(data)
+
+
+def _draws(realisations, cutoff, data):
+    """Draws for the pressure-noise covariance: None (exact) unless the pressure is unfiltered."""
+    unfiltered = cutoff is None or any(cutoff >= 0.5 / float(np.mean(np.diff(d["t"])))
+                                       for d in data)
+    return _UNFILTERED_DRAWS if realisations is None and unfiltered else realisations
 
 
 def _fit_initial_state(problem, data):
@@ -321,7 +336,7 @@ def _ties(base, free):
 
 def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=None, bounds=None,
                 damping="velocity", v_blend=1e-3, pressure_cutoff="auto", pressure_noise="auto",
-                realisations=400, seed=0, max_step=2e-3, columns=None, units=None):
+                realisations=None, seed=0, max_step=2e-3, columns=None, units=None):
     """Fit coefficients of eq. 12-16 to records of pressure and contraction with a mass.
 
     Parameters
@@ -357,12 +372,17 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
         effect on the estimates is added to their covariance (module notes);
         "auto": estimated from the upper half of the spectrum of what the
         filter removes (none without a filter); None: not accounted for.
-    realisations : int, default 400
-        Noise realisations for that covariance (>= 10). The standard errors
-        then carry a Monte Carlo error of about 1 / sqrt(2 realisations)
-        relative, 3.5 % at 400 (module notes).
+    realisations : int or None, default None
+        None: the pressure noise's effect on the covariance is propagated
+        exactly, through the filtered noise's cosine modes (about 4 T f_c + 1
+        replays of a record of T seconds at cutoff f_c; module notes). An
+        integer (>= 10) estimates it from that many noise draws instead, with
+        a Monte Carlo error of about 1 / sqrt(2 realisations) relative in the
+        standard errors. Without a pressure filter the exact sum would take a
+        replay per sample, so 400 draws are used.
     seed : int, default 0
-        Seed of the noise realisations.
+        Seed of the noise draws (used with ``realisations`` or without a
+        filter).
     max_step : float, default 2e-3
         Longest integration step [s] of the fourth-order Runge-Kutta replay;
         on Table 1's muscle its error is about 2e-9 m at 2 ms and 1e-10 m at
@@ -400,9 +420,11 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     (52.08, -3.19)
     """
     check_damping(damping, pressure_rate=True)
-    if isinstance(realisations, bool) or not isinstance(realisations, (int, np.integer)) \
-            or realisations < 10:
-        raise ValueError(f"realisations must be an integer >= 10, got {realisations!r}")
+    if realisations is not None and (isinstance(realisations, bool)
+                                     or not isinstance(realisations, (int, np.integer))
+                                     or realisations < 10):
+        raise ValueError(f"realisations must be None (exact) or an integer >= 10, got "
+                         f"{realisations!r}")
     records = [records] if not isinstance(records, (list, tuple)) else list(records)
     if not records:
         raise ValueError("fit_dynamic needs at least one record")
@@ -446,7 +468,8 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     noise = _pressure_noise(pressure_noise, data, filtered, pressure_cutoff)
     cov, dof = covariance(problem, solution, noise=noise,
                           smooth=lambda n, t: _lowpass(n, t, pressure_cutoff),
-                          realisations=realisations, seed=seed,
+                          cutoff=pressure_cutoff,
+                          realisations=_draws(realisations, pressure_cutoff, data), seed=seed,
                           fixed=_fixed_uncertainty(static, free, ties))
     est = Estimates(free, coeff_values, cov[:n_free, :n_free], dof)
     P_mean = float(np.mean(np.concatenate([d["P"] for d in filtered])))
