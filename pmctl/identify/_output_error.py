@@ -9,9 +9,10 @@
   noise) when static coefficients are refitted; the finite-difference Jacobian
   is simulated together with the current point.
 * :func:`covariance`: s^2 (J^T J)^-1, plus what two non-white parts of the
-  residual add: pressure-sensor noise replayed into the model (propagated from
-  noise realisations of the measured size) and the uncertainty of coefficients
-  held at the static fit's values (propagated from its covariance).
+  residual add: pressure-sensor noise replayed into the model (propagated
+  exactly through the filtered noise's cosine modes, :func:`noise_modes`) and
+  the uncertainty of coefficients held at the static fit's values (propagated
+  from its covariance).
 """
 
 from __future__ import annotations
@@ -299,7 +300,13 @@ MODE_LIMIT = 2.0
 _CHUNK = 256
 
 
-def noise_modes(t, cutoff, smooth):
+def mode_count(t, cutoff):
+    """Cosine modes of a record below :data:`MODE_LIMIT` times the filter's ``cutoff`` [Hz]."""
+    duration = (t.size - 1) * float(np.mean(np.diff(t)))
+    return min(t.size, math.floor(2.0 * duration * MODE_LIMIT * cutoff) + 1)
+
+
+def noise_modes(t, cutoff, smooth, modes=None):
     """Filtered cosine modes whose outer products sum to the filtered white noise's covariance.
 
     White noise of unit variance on a record's N samples has covariance I = C^T C
@@ -309,20 +316,31 @@ def noise_modes(t, cutoff, smooth):
     symmetric about the first and the last sample, as the filter's even
     extension is), in which F is nearly diagonal: it removes the modes above its
     cutoff, so the sum is kept for the frequencies k / (2 (N - 1) dt) up to
-    :data:`MODE_LIMIT` times the cutoff, about 4 T f_c + 1 modes for a record of
-    T seconds. What is left out is the filter's start-up transient at the
-    record's ends: about 2e-3 of the noise variance of the first and last
-    samples, 3e-4 of the whole covariance.
+    :data:`MODE_LIMIT` times the cutoff (:func:`mode_count`: about 4 T f_c + 1
+    modes for a record of T seconds). What is left out is the filter's start-up
+    transient at the record's ends: about 2e-3 of the noise variance of the first
+    and last samples, 3e-4 of the whole covariance.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times [s] (uniform).
+    cutoff : float
+        The filter's cutoff [Hz].
+    smooth : callable
+        ``smooth(values, t)``: the filter, along the last axis.
+    modes : range, optional
+        Which modes k; default all that are kept.
 
     Returns
     -------
     numpy.ndarray
-        Rows F c_k [unit noise], shape (modes, N).
+        Rows F c_k [unit noise], shape (len(modes), N).
     """
-    n = t.size
-    duration = (n - 1) * float(np.mean(np.diff(t)))
-    count = min(n, math.floor(2.0 * duration * MODE_LIMIT * cutoff) + 1)
-    return smooth(idct(np.eye(count, n), type=1, norm="ortho", axis=-1), t)
+    modes = range(mode_count(t, cutoff)) if modes is None else modes
+    basis = np.zeros((len(modes), t.size))
+    basis[np.arange(len(modes)), np.asarray(modes, int)] = 1.0
+    return smooth(idct(basis, type=1, norm="ortho", axis=-1), t)
 
 
 def pressure_response(problem, solution, r, perturbations):
@@ -336,17 +354,12 @@ def pressure_response(problem, solution, r, perturbations):
     rec = problem.records[r]
     c = problem.coefficients(solution.values[:n_free])
     x0, v0 = solution.values[n_free + 2 * r], solution.values[n_free + 2 * r + 1]
-    columns = []
-    for first in range(0, len(perturbations), _CHUNK):
-        rows = perturbations[first:first + _CHUNK]
-        records = [{"t": rec["t"], "P": rec["P"]}] + [
-            {"t": rec["t"], "P": np.clip(rec["P"] + row, 0.0, None)} for row in rows]
-        m = len(records)
-        xs = problem.simulate([c] * m, [x0] * m, [v0] * m, records=records,
-                              masses=[problem.masses[r]] * m)
-        columns += [(xs[1 + j][:, 0] - xs[0][:, 0]) / problem.sigma_x[r]
-                    for j in range(len(rows))]
-    return np.array(columns).T
+    records = [{"t": rec["t"], "P": rec["P"]}] + [
+        {"t": rec["t"], "P": np.clip(rec["P"] + row, 0.0, None)} for row in perturbations]
+    m = len(records)
+    xs = problem.simulate([c] * m, [x0] * m, [v0] * m, records=records,
+                          masses=[problem.masses[r]] * m)
+    return np.array([(x[:, 0] - xs[0][:, 0]) / problem.sigma_x[r] for x in xs[1:]]).T
 
 
 def _pressure_noise_part(problem, solution, inverse, noise, smooth, cutoff, realisations,
@@ -355,28 +368,33 @@ def _pressure_noise_part(problem, solution, inverse, noise, smooth, cutoff, real
 
     Record r's filtered noise has covariance sigma_r^2 F F^T. With ``realisations``
     None, that is the exact sum over :func:`noise_modes`; otherwise it is estimated
-    from that many filtered draws (seeded by ``seed``). Each mode is replayed at the
-    amplitude of the filtered noise itself, the size the fit sees, and scaled back.
-    The estimates move by d = (J^T J)^-1 J^T dr; the residual keeps
+    from that many filtered draws (seeded by ``seed``). The modes are replayed at
+    about the amplitude of the filtered noise itself, the size the fit sees, and
+    scaled back. The estimates move by d = (J^T J)^-1 J^T dr; the residual keeps
     |dr|^2 - dr^T J d of the change dr, which is therefore not white noise.
+    Replays are stacked :data:`_CHUNK` at a time, which bounds the memory.
     """
     J = solution.jacobian
+    finite_inverse = np.where(np.isfinite(inverse), inverse, 0.0)
     extra = np.zeros_like(inverse)
     unabsorbed, offset = 0.0, 0
     rng = np.random.default_rng(seed)
     for r, rec in enumerate(problem.records):
-        n = rec["t"].size
-        if noise[r] > 0:
+        n, t = rec["t"].size, rec["t"]
+        total = 0 if noise[r] <= 0 else (mode_count(t, cutoff) if realisations is None
+                                         else realisations)
+        size = noise[r] * math.sqrt(max(total, 1))
+        for first in range(0, total, _CHUNK):
+            rows = range(first, min(first + _CHUNK, total))
             if realisations is None:
-                modes = noise_modes(rec["t"], cutoff, smooth)
-                size = noise[r] * math.sqrt(float(np.sum(modes**2)))
-                perturbations, scale, weight = size * modes, noise[r] / size, 1.0
+                perturbations = size * noise_modes(t, cutoff, smooth, rows)
+                scale, weight = noise[r] / size, 1.0
             else:
-                draws = rng.normal(0.0, noise[r], (realisations, n))
-                perturbations, scale, weight = smooth(draws, rec["t"]), 1.0, 1.0 / realisations
+                perturbations = smooth(rng.normal(0.0, noise[r], (len(rows), n)), t)
+                scale, weight = 1.0, 1.0 / realisations
             dr = scale * pressure_response(problem, solution, r, perturbations)
             g = J[offset:offset + n].T @ dr                      # J^T dr
-            d_theta = np.where(np.isfinite(inverse), inverse, 0.0) @ g
+            d_theta = finite_inverse @ g
             extra += weight * (d_theta @ d_theta.T)
             unabsorbed += weight * float(np.sum(dr**2) - np.sum(g * d_theta))
         offset += n
