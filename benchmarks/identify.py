@@ -8,8 +8,9 @@ Scenario: Table 1's muscle C with 3 kg, three 10 s records sampled at 1 kHz (chi
 triangle, steps, bandwidth 0.3 Hz) with rig-like noise (10 um position, 1 kPa pressure),
 the static coefficients known; fit_dynamic with its defaults (damping free, pressure
 filtered at half the natural frequency, 2 ms Runge-Kutta steps, pressure-noise covariance
-propagated through the filtered noise's cosine modes). Also timed: the same fit with all ten coefficients free and the
-static test's points in the fit. Target: under 30 s for the damping fit.
+propagated through the filtered noise's cosine modes). Also timed: the same fit with all ten
+coefficients free and the static test's points in the fit. Target: under 30 s for the damping
+fit.
 """
 
 from __future__ import annotations
