@@ -174,6 +174,17 @@ def test_noise_modes_sum_to_the_filtered_noise_covariance():
 
 
 @pytest.mark.slow
+def test_unfiltered_pressure_noise_is_propagated_from_draws():
+    # without a filter the exact sum would take one replay per sample: 400 draws instead
+    record = measurement_noise({k: v[:1500] for k, v in records(-1)[0].items()}, RIG_NOISE)
+    kw = {"M": 3.0, "static": "C", "free": ("B0i",), "pressure_cutoff": None}
+    default, drawn, without = (fit_dynamic(record, pressure_noise=n, realisations=r, **kw)
+                               for n, r in ((1e3, None), (1e3, 400), (None, None)))
+    assert default.stderr["B0i"] == drawn.stderr["B0i"]
+    assert default.stderr["B0i"] > 2 * without.stderr["B0i"]
+
+
+@pytest.mark.slow
 def test_exact_pressure_noise_covariance_agrees_with_noise_draws():
     # the exact sum over modes against 1500 filtered draws, whose standard errors carry a
     # Monte Carlo error of 1 / sqrt(3000) = 1.8 %: within 4 of those

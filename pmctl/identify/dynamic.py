@@ -83,6 +83,7 @@ DEFAULT_FREE = ("B0i", "B1i", "B0d", "B1d")
 #: sum would need one replay per sample.
 _UNFILTERED_DRAWS = 400
 
+
 @dataclass(frozen=True)
 class Validation:
     """How well a fitted model predicts a record: residual RMS and max error [m].
