@@ -317,6 +317,7 @@ def _compiled_interval(part, code, rtol, atol):
                                 rtol=rtol, atol=atol, max_step=t1 - t0, h_min=_H_MIN)
         x_next = x.copy()
         x_next[code.rows] = xc[0]
-        return x_next, status[0] == 0, step_failure(status[0], _H_MIN, t0, t1)
+        ok = status[0] == 0
+        return x_next, ok, "" if ok else step_failure(status[0], _H_MIN, t0, t1)
 
     return interval

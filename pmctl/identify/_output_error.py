@@ -373,9 +373,9 @@ def _pressure_noise_part(problem, solution, inverse, noise, smooth, cutoff, real
     scaled back. The estimates move by d = (J^T J)^-1 J^T dr; the residual keeps
     |dr|^2 - dr^T J d of the change dr, which is therefore not white noise.
     Replays are stacked :data:`_CHUNK` at a time, which bounds the memory.
+    ``inverse`` is (J^T J)^-1, 0 for a parameter the data do not depend on.
     """
     J = solution.jacobian
-    finite_inverse = np.where(np.isfinite(inverse), inverse, 0.0)
     extra = np.zeros_like(inverse)
     unabsorbed, offset = 0.0, 0
     rng = np.random.default_rng(seed)
@@ -394,7 +394,7 @@ def _pressure_noise_part(problem, solution, inverse, noise, smooth, cutoff, real
                 scale, weight = 1.0, 1.0 / realisations
             dr = scale * pressure_response(problem, solution, r, perturbations)
             g = J[offset:offset + n].T @ dr                      # J^T dr
-            d_theta = finite_inverse @ g
+            d_theta = inverse @ g
             extra += weight * (d_theta @ d_theta.T)
             unabsorbed += weight * float(np.sum(dr**2) - np.sum(g * d_theta))
         offset += n
@@ -418,7 +418,8 @@ def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, 
     inverse = np.zeros((J.shape[1], J.shape[1]))
     inverse[np.ix_(seen, seen)] = np.linalg.inv(Js.T @ Js) / np.outer(norm[seen], norm[seen])
     inverse[~seen, ~seen] = np.inf
-    pseudo = np.where(np.isfinite(inverse), inverse, 0.0) @ J.T          # (J^T J)^-1 J^T
+    finite = np.where(np.isfinite(inverse), inverse, 0.0)     # no information: no move
+    pseudo = finite @ J.T                                           # (J^T J)^-1 J^T
     dof = max(J.shape[0] - J.shape[1], 1)
     rss = float(solution.residual @ solution.residual)
     extra = np.zeros_like(inverse)
@@ -426,7 +427,7 @@ def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, 
     # each part adds to the estimates' covariance what it moves them by, and to the residual
     # what the fit cannot absorb; the latter is not white noise, so it leaves s^2
     if any(noise):
-        extra, explained = _pressure_noise_part(problem, solution, inverse, noise, smooth,
+        extra, explained = _pressure_noise_part(problem, solution, finite, noise, smooth,
                                                 cutoff, realisations, seed)
     if fixed is not None and len(fixed[0]):
         S = fixed_sensitivity(problem, solution, fixed[0])

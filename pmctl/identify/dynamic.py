@@ -235,9 +235,9 @@ def _lowpass(values, t, cutoff):
     if not math.isclose(step.min(), step.max(), rel_tol=1e-6):
         raise ValueError("the pressure filter needs uniformly sampled records (time column "
                          "t); resample the record or pass pressure_cutoff=None")
-    nyquist = 0.5 / float(step.mean())
-    if cutoff >= nyquist:
+    if not _filters(t, cutoff):
         return values
+    nyquist = 0.5 / float(step.mean())
     sos = butter(8, cutoff / nyquist, output="sos")
     # pad by several filter time constants (scipy's default of a few samples leaves
     # start-up transients of tens of Pa deep inside the record), with the record mirrored
@@ -245,6 +245,11 @@ def _lowpass(values, t, cutoff):
     # and last samples, noise included
     pad = min(values.shape[-1] - 1, math.ceil(5.0 * 2.0 * nyquist / cutoff))
     return sosfiltfilt(sos, values, padtype="even", padlen=pad)
+
+
+def _filters(t, cutoff):
+    """Whether the low-pass filter at ``cutoff`` [Hz] acts on a record sampled at ``t``."""
+    return cutoff is not None and cutoff < 0.5 / float(np.mean(np.diff(t)))
 
 
 def _filtered(data, cutoff):
@@ -270,8 +275,7 @@ def _pressure_noise(setting, data, filtered, cutoff):
 
 def _draws(realisations, cutoff, data):
     """Draws for the pressure-noise covariance: None (exact) unless the pressure is unfiltered."""
-    unfiltered = cutoff is None or any(cutoff >= 0.5 / float(np.mean(np.diff(d["t"])))
-                                       for d in data)
+    unfiltered = not all(_filters(d["t"], cutoff) for d in data)
     return _UNFILTERED_DRAWS if realisations is None and unfiltered else realisations
 
 
