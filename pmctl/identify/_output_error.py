@@ -7,12 +7,14 @@
 * :func:`solve`: the output-error least squares, each record's residual divided
   by its position noise, with the static test's points (divided by their force
   noise) when static coefficients are refitted; the finite-difference Jacobian
-  is simulated together with the current point.
-* :func:`covariance`: s^2 (J^T J)^-1, plus what two non-white parts of the
-  residual add: pressure-sensor noise replayed into the model (propagated
-  exactly through the filtered noise's cosine modes, :func:`noise_modes`) and
-  the uncertainty of coefficients held at the static fit's values (propagated
-  from its covariance).
+  is simulated together with the current point. Given a whitening W of the
+  residual's covariance (:mod:`pmctl.identify._pressure_noise`), it is the
+  generalised least squares |W r|^2.
+* :func:`covariance`: what white position noise gives (s^2 (J^T J)^-1 for
+  ordinary least squares), plus what two non-white parts of the residual add:
+  pressure-sensor noise replayed into the model (propagated exactly through the
+  filtered noise's cosine modes) and the uncertainty of coefficients held at the
+  static fit's values (propagated from its covariance).
 """
 
 from __future__ import annotations
@@ -21,12 +23,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.fft import idct
 from scipy.optimize import least_squares
 from scipy.signal import savgol_coeffs, savgol_filter
 
 from ..coefficients import COEFFICIENT_KEYS, spring_breakpoint
 from ..model import damping_coefficients, net_muscle_force
+from ._pressure_noise import Whitening, noise_responses
 from .replay import replay
 
 #: Relative perturbation of a (scaled) parameter for the finite-difference Jacobian.
@@ -157,6 +159,13 @@ class Solution:
     jacobian: np.ndarray          # d(weighted residual) / d(parameter), SI units
     residual: np.ndarray          # weighted: dynamic (model - measured) / sigma_x, then static
     runs: int
+    whitening: Whitening | None = None     # the residual's weighting; None: white
+
+    def weigh(self, values, problem):
+        """The whitening W applied to rows of the weighted residual (identity if white)."""
+        if self.whitening is None:
+            return values
+        return self.whitening.apply(values, [r["t"].size for r in problem.records])
 
     def dynamic_residual(self, problem):
         """Unweighted dynamic residual of each record [m]."""
@@ -187,8 +196,15 @@ def _members(problem, q, scales, s_x, moves):
     return sets, x0, v0
 
 
-def solve(problem, values, scales, bounds):
-    """Least squares over scaled (coefficients, x0_r, v0_r); see :class:`Solution`."""
+def solve(problem, values, scales, bounds, *, whitening=None, states=None, rough=False):
+    """Least squares over scaled (coefficients, x0_r, v0_r); see :class:`Solution`.
+
+    ``whitening`` (a :class:`~pmctl.identify._pressure_noise.Whitening`) makes it
+    the generalised least squares |W r|^2; ``states`` starts (x0, v0) of each record
+    (default: the first sample at rest). ``rough`` stops once a step lowers the
+    cost by less than 1e-6 of itself, a small fraction of a standard error from
+    the optimum when the residual is noise.
+    """
     n_free, n_rec = len(problem.free), len(problem.records)
     x_meas = [r["x_measured"] for r in problem.records]
     n_dyn = sum(x.size for x in x_meas)
@@ -199,8 +215,9 @@ def solve(problem, values, scales, bounds):
     s_x = np.array([max(float(np.ptp(x)), 1e-4) for x in x_meas])
     scale = np.concatenate([scales, np.repeat(s_x, 2)])
     x_first = np.array([x[0] for x in x_meas])
-    q0 = np.concatenate([values / scales, np.ravel(np.column_stack([x_first / s_x,
-                                                                    np.zeros(n_rec)]))])
+    if states is None:
+        states = np.ravel(np.column_stack([x_first, np.zeros(n_rec)]))
+    q0 = np.concatenate([values / scales, np.asarray(states, float) / np.repeat(s_x, 2)])
     lower, upper = np.full(q0.size, -np.inf), np.full(q0.size, np.inf)
     for i, key in enumerate(problem.free):
         if bounds and key in bounds:
@@ -238,11 +255,18 @@ def solve(problem, values, scales, bounds):
         cache[key] = (np.concatenate(residual), J)
         return cache[key]
 
-    best = least_squares(lambda q: evaluate(q)[0], np.clip(q0, lower, upper),
-                         jac=lambda q: evaluate(q)[1], bounds=(lower, upper), method="trf",
-                         x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-10, max_nfev=100)
+    sizes = [x.size for x in x_meas]
+
+    def weigh(values):
+        return values if whitening is None else whitening.apply(values, sizes)
+
+    best = least_squares(lambda q: weigh(evaluate(q)[0]), np.clip(q0, lower, upper),
+                         jac=lambda q: weigh(evaluate(q)[1]), bounds=(lower, upper),
+                         method="trf", x_scale=1.0, xtol=1e-6 if rough else 1e-10,
+                         ftol=1e-6 if rough else 1e-12, gtol=1e-6 if rough else 1e-10,
+                         max_nfev=100)
     residual, J = evaluate(best.x)
-    return Solution(best.x * scale, J / scale, residual, runs[0])
+    return Solution(best.x * scale, J / scale, residual, runs[0], whitening)
 
 
 def fixed_sensitivity(problem, solution, keys):
@@ -291,112 +315,30 @@ def pressure_noise_level(raw, filtered, dt):
     return math.sqrt(float(np.mean(power[f > 0.25 / dt])) / removed.size)
 
 
-#: The filter's cosine modes kept in the pressure-noise covariance: those below this multiple
-#: of its cutoff. Above it, the order-8 Butterworth filter run forward and backward passes
-#: under 1.6e-5 of a mode (|H|^2 = 1 / (1 + 2^16) at twice the cutoff).
-MODE_LIMIT = 2.0
-
-#: Members of one stacked replay when propagating pressure noise (bounds its memory).
-_CHUNK = 256
-
-
-def mode_count(t, cutoff):
-    """Cosine modes of a record below :data:`MODE_LIMIT` times the filter's ``cutoff`` [Hz]."""
-    duration = (t.size - 1) * float(np.mean(np.diff(t)))
-    return min(t.size, math.floor(2.0 * duration * MODE_LIMIT * cutoff) + 1)
-
-
-def noise_modes(t, cutoff, smooth, modes=None):
-    """Filtered cosine modes whose outer products sum to the filtered white noise's covariance.
-
-    White noise of unit variance on a record's N samples has covariance I = C^T C
-    for any orthonormal basis C; through the fit's linear filter F its covariance
-    is therefore exactly F F^T = sum_k (F c_k)(F c_k)^T. The basis here is the
-    orthonormal DCT-I (rows c_k: k half-periods of a cosine over the record,
-    symmetric about the first and the last sample, as the filter's even
-    extension is), in which F is nearly diagonal: it removes the modes above its
-    cutoff, so the sum is kept for the frequencies k / (2 (N - 1) dt) up to
-    :data:`MODE_LIMIT` times the cutoff (:func:`mode_count`: about 4 T f_c + 1
-    modes for a record of T seconds). What is left out is the filter's start-up
-    transient at the record's ends: about 2e-3 of the noise variance of the first
-    and last samples, 3e-4 of the whole covariance.
-
-    Parameters
-    ----------
-    t : numpy.ndarray
-        Sample times [s] (uniform).
-    cutoff : float
-        The filter's cutoff [Hz].
-    smooth : callable
-        ``smooth(values, t)``: the filter, along the last axis.
-    modes : range, optional
-        Which modes k; default all that are kept.
-
-    Returns
-    -------
-    numpy.ndarray
-        Rows F c_k [unit noise], shape (len(modes), N).
-    """
-    modes = range(mode_count(t, cutoff)) if modes is None else modes
-    basis = np.zeros((len(modes), t.size))
-    basis[np.arange(len(modes)), np.asarray(modes, int)] = 1.0
-    return smooth(idct(basis, type=1, norm="ortho", axis=-1), t)
-
-
-def pressure_response(problem, solution, r, perturbations):
-    """Weighted change of record ``r``'s residual when its pressure moves by each row.
-
-    The fitted model replays the record's (filtered) pressure plus each row of
-    ``perturbations`` [Pa] (shape (m, N)); returns (model - fitted) / sigma_x,
-    shape (N, m).
-    """
-    n_free = len(problem.free)
-    rec = problem.records[r]
-    c = problem.coefficients(solution.values[:n_free])
-    x0, v0 = solution.values[n_free + 2 * r], solution.values[n_free + 2 * r + 1]
-    records = [{"t": rec["t"], "P": rec["P"]}] + [
-        {"t": rec["t"], "P": np.clip(rec["P"] + row, 0.0, None)} for row in perturbations]
-    m = len(records)
-    xs = problem.simulate([c] * m, [x0] * m, [v0] * m, records=records,
-                          masses=[problem.masses[r]] * m)
-    return np.array([(x[:, 0] - xs[0][:, 0]) / problem.sigma_x[r] for x in xs[1:]]).T
-
-
-def _pressure_noise_part(problem, solution, inverse, noise, smooth, cutoff, realisations,
+def _pressure_noise_part(problem, solution, pseudo, Jw, noise, smooth, cutoff, realisations,
                          seed):
     """What the pressure noise adds: its covariance of the parameters, its unabsorbed RSS.
 
-    Record r's filtered noise has covariance sigma_r^2 F F^T. With ``realisations``
-    None, that is the exact sum over :func:`noise_modes`; otherwise it is estimated
-    from that many filtered draws (seeded by ``seed``). The modes are replayed at
-    about the amplitude of the filtered noise itself, the size the fit sees, and
-    scaled back. The estimates move by d = (J^T J)^-1 J^T dr; the residual keeps
-    |dr|^2 - dr^T J d of the change dr, which is therefore not white noise.
-    Replays are stacked :data:`_CHUNK` at a time, which bounds the memory.
-    ``inverse`` is (J^T J)^-1, 0 for a parameter the data do not depend on.
+    Record r's filtered noise moves the weighted residual by dr, whose covariance
+    :func:`~pmctl.identify._pressure_noise.noise_responses` gives exactly (or from
+    ``realisations`` draws seeded by ``seed``). The estimates move by d = ``pseudo``
+    dr; the whitened residual keeps |W (dr - J d)|^2 = |W dr|^2 - g^T d of the
+    change (g = J_w^T W dr, ``Jw`` = W J), which is therefore not white noise.
     """
-    J = solution.jacobian
-    extra = np.zeros_like(inverse)
+    extra = np.zeros((Jw.shape[1], Jw.shape[1]))
     unabsorbed, offset = 0.0, 0
     rng = np.random.default_rng(seed)
     for r, rec in enumerate(problem.records):
-        n, t = rec["t"].size, rec["t"]
-        total = 0 if noise[r] <= 0 else (mode_count(t, cutoff) if realisations is None
-                                         else realisations)
-        size = noise[r] * math.sqrt(max(total, 1))
-        for first in range(0, total, _CHUNK):
-            rows = range(first, min(first + _CHUNK, total))
-            if realisations is None:
-                perturbations = size * noise_modes(t, cutoff, smooth, rows)
-                scale, weight = noise[r] / size, 1.0
-            else:
-                perturbations = smooth(rng.normal(0.0, noise[r], (len(rows), n)), t)
-                scale, weight = 1.0, 1.0 / realisations
-            dr = scale * pressure_response(problem, solution, r, perturbations)
-            g = J[offset:offset + n].T @ dr                      # J^T dr
-            d_theta = inverse @ g
-            extra += weight * (d_theta @ d_theta.T)
-            unabsorbed += weight * float(np.sum(dr**2) - np.sum(g * d_theta))
+        n = rec["t"].size
+        if noise[r] > 0:
+            block = slice(offset, offset + n)
+            for dr, weight in noise_responses(problem, solution, r, noise[r], smooth, cutoff,
+                                              realisations, rng):
+                d_theta = pseudo[:, block] @ dr
+                extra += weight * (d_theta @ d_theta.T)
+                w_dr = dr if solution.whitening is None else solution.whitening.block(dr, r)
+                unabsorbed += weight * float(np.sum(w_dr**2)
+                                             - np.sum((Jw[block].T @ w_dr) * d_theta))
         offset += n
     return extra, unabsorbed
 
@@ -410,30 +352,50 @@ def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, 
     exact covariance, an integer estimates it from that many draws seeded by
     ``seed`` (see :func:`_pressure_noise_part`); ``fixed`` = (keys, C) gives
     coefficients held fixed with their covariance C.
+
+    The estimates minimise |W r|^2 (W: the solution's whitening, I for ordinary
+    least squares), so a change dr of the residual moves them by
+    d = A dr, A = (J_w^T J_w)^-1 J_w^T W with J_w = W J. White position noise of
+    variance s^2 gives s^2 A A^T (s^2 (J^T J)^-1 when W = I), and each other part
+    what it moves them by. s^2 is what is left of the whitened residual |W r|^2
+    once the other parts' expected share is taken off, over the dimensions
+    tr(W^2) - p that white noise has there: whitened, the pressure noise's share
+    is a sum of many small terms, where unwhitened it is dominated by a few large
+    ones that would make s^2 a poor estimate.
     """
     J = solution.jacobian
-    norm = np.linalg.norm(J, axis=0)
+    Jw = solution.weigh(J, problem)
+    norm = np.linalg.norm(Jw, axis=0)
     seen = norm > 0.0
-    Js = J[:, seen] / norm[seen]
+    Js = Jw[:, seen] / norm[seen]
     inverse = np.zeros((J.shape[1], J.shape[1]))
     inverse[np.ix_(seen, seen)] = np.linalg.inv(Js.T @ Js) / np.outer(norm[seen], norm[seen])
     inverse[~seen, ~seen] = np.inf
     finite = np.where(np.isfinite(inverse), inverse, 0.0)     # no information: no move
-    pseudo = finite @ J.T                                           # (J^T J)^-1 J^T
+    if solution.whitening is None:
+        pseudo = finite @ J.T                                       # (J^T J)^-1 J^T
+        position = inverse
+        dimensions = J.shape[0] - J.shape[1]
+    else:
+        pseudo = finite @ solution.weigh(Jw, problem).T             # (J_w^T J_w)^-1 J_w^T W
+        position = pseudo @ pseudo.T
+        position[~seen, ~seen] = np.inf
+        dimensions = J.shape[0] - solution.whitening.removed() - J.shape[1]
     dof = max(J.shape[0] - J.shape[1], 1)
-    rss = float(solution.residual @ solution.residual)
+    w_residual = solution.weigh(solution.residual, problem)
+    rss = float(w_residual @ w_residual)
     extra = np.zeros_like(inverse)
     explained = 0.0
     # each part adds to the estimates' covariance what it moves them by, and to the residual
     # what the fit cannot absorb; the latter is not white noise, so it leaves s^2
     if any(noise):
-        extra, explained = _pressure_noise_part(problem, solution, finite, noise, smooth,
+        extra, explained = _pressure_noise_part(problem, solution, pseudo, Jw, noise, smooth,
                                                 cutoff, realisations, seed)
     if fixed is not None and len(fixed[0]):
         S = fixed_sensitivity(problem, solution, fixed[0])
         lam, V = np.linalg.eigh(fixed[1])
         E = S @ (V * np.sqrt(np.clip(lam, 0.0, None)))            # S C^(1/2)
         extra += (pseudo @ E) @ (pseudo @ E).T
-        explained += float(np.sum((E - J @ (pseudo @ E)) ** 2))
-    s2 = max(rss - explained, 0.0) / dof
-    return s2 * inverse + extra, dof
+        explained += float(np.sum((solution.weigh(E, problem) - Jw @ (pseudo @ E)) ** 2))
+    s2 = max(rss - explained, 0.0) / max(dimensions, 1.0)
+    return s2 * position + extra, dof

@@ -12,8 +12,9 @@ residual
 over all samples of all records, by ``scipy.optimize.least_squares``
 (trust-region reflective, with bounds), with a finite-difference Jacobian whose
 columns are simulated together with the current point
-(:mod:`pmctl.identify.replay`). Standard errors come from s^2 (J^T J)^-1 with
-s^2 = RSS / (n - p), 95 % intervals from Student's t.
+(:mod:`pmctl.identify.replay`). With white residuals, standard errors would
+come from s^2 (J^T J)^-1 with s^2 = RSS / (n - p); the replayed pressure noise
+makes them otherwise (below). 95 % intervals are from Student's t.
 
 Pressure noise
 --------------
@@ -31,14 +32,28 @@ filter, and the fit is biased by it. A record should start and end with the
 pressure held for a second or so (as :func:`~pmctl.identify.excitation`'s do),
 since the filter cannot know the pressure beyond the record's ends.
 
-What the filter leaves of the noise, below the cutoff, still moves the model:
-its effect on the estimates is propagated into their covariance. The filter is
-linear, so the filtered noise of level sigma (``pressure_noise``) has covariance
+What the filter leaves of the noise, below the cutoff, still moves the model,
+and the residual is then not white: besides the position sensor's white noise
+it holds the replayed pressure noise, large and slow. The filter is linear, so
+the filtered noise of level sigma (``pressure_noise``) has covariance
 sigma^2 F F^T, which is exactly the sum of (F c_k)(F c_k)^T over the record's
 orthonormal cosine modes c_k; all but the few hundred below twice the cutoff are
-filtered away. Each of those modes is replayed through the fitted model, and the
-estimates' covariance gets what the modes move them by. The estimates move with
-the noise linearly (a refit on a record with a given noise moves them by the
+filtered away. Each of those modes is replayed through the model once, which
+gives D, the residual's response to the modes' amplitudes, and the residual's
+covariance Sigma = I + D D^T (weighted by the position noise).
+
+By default (``estimator="gls"``) the fit is then a generalised least squares:
+a first, rough ordinary fit gives the point where D is computed, and the
+residual whitened by W = Sigma^(-1/2) is minimised. Weighting the samples by
+how much of their residual is pressure noise, not all alike, narrows the
+intervals up to sevenfold on some muscles and by a few per cent on others.
+``estimator="ols"`` keeps the ordinary least squares.
+
+Either way the covariance adds what each mode moves the estimates by to what
+white position noise does (s^2 from the whitened residual, whose pressure-noise
+share is many small terms rather than a few large ones); for the generalised fit
+the sum is the Gauss-Markov bound (J_w^T J_w)^-1, J_w = W J. The estimates move
+with the noise linearly (a refit on a record with a given noise moves them by the
 propagated amount to two digits), so this part of the covariance has no
 sampling error. (``realisations`` estimates it from noise draws instead, as a
 check; the standard errors then carry a Monte Carlo error of about
@@ -69,6 +84,7 @@ from ._output_error import (
     pressure_noise_level,
     solve,
 )
+from ._pressure_noise import whitening
 from ._stats import Estimates, warn_correlated, warn_undetermined
 from .data import read_measurements
 from .provenance import source_entry
@@ -341,7 +357,8 @@ def _ties(base, free):
 
 def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=None, bounds=None,
                 damping="velocity", v_blend=1e-3, pressure_cutoff="auto", pressure_noise="auto",
-                realisations=None, seed=0, max_step=2e-3, columns=None, units=None):
+                estimator="gls", realisations=None, seed=0, max_step=2e-3, columns=None,
+                units=None):
     """Fit coefficients of eq. 12-16 to records of pressure and contraction with a mass.
 
     Parameters
@@ -377,10 +394,17 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
         effect on the estimates is added to their covariance (module notes);
         "auto": estimated from the upper half of the spectrum of what the
         filter removes (none without a filter); None: not accounted for.
+    estimator : {"gls", "ols"}, default "gls"
+        "gls": generalised least squares, the residual weighted by the inverse
+        of its covariance (position noise plus the filtered pressure noise
+        replayed, module notes), whose covariance is the Gauss-Markov bound;
+        "ols": ordinary least squares, every sample weighted alike. They differ
+        only where the pressure noise is accounted for on a filtered record.
     realisations : int or None, default None
         None: the pressure noise's effect on the covariance is propagated
         exactly, through the filtered noise's cosine modes (about 4 T f_c + 1
-        replays of a record of T seconds at cutoff f_c; module notes). An
+        replays of a record of T seconds at cutoff f_c; module notes); the
+        generalised least squares always weighs with those modes. An
         integer (>= 10) estimates it from that many noise draws instead, with
         a Monte Carlo error of about 1 / sqrt(2 realisations) relative in the
         standard errors. Without a pressure filter the exact sum would take a
@@ -425,6 +449,8 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     (52.08, -3.19)
     """
     check_damping(damping, pressure_rate=True)
+    if estimator not in ("gls", "ols"):
+        raise ValueError(f"estimator must be 'gls' or 'ols', got {estimator!r}")
     if realisations is not None and (isinstance(realisations, bool)
                                      or not isinstance(realisations, (int, np.integer))
                                      or realisations < 10):
@@ -467,12 +493,27 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
         static.points if refits_static else None)
     values = equation_error_start(problem)
     values = np.array([float((start or {}).get(k, v)) for k, v in zip(free, values, strict=True)])
-    solution = solve(problem, values, _scales(problem, values), bounds)
+    scales = _scales(problem, values)
     n_free = len(free)
-    coeff_values = solution.values[:n_free]
     noise = _pressure_noise(pressure_noise, data, filtered, pressure_cutoff)
-    cov, dof = covariance(problem, solution, noise=noise,
-                          smooth=lambda n, t: _lowpass(n, t, pressure_cutoff),
+    weighted = [n > 0 and _filters(d["t"], pressure_cutoff) for n, d in zip(noise, data,
+                                                                            strict=True)]
+    # the generalised least squares weights the residual by the pressure noise's effect at
+    # the ordinary optimum, which need only be found roughly
+    gls = estimator == "gls" and any(weighted)
+    solution = solve(problem, values, scales, bounds, rough=gls)
+
+    def smooth(values, t):
+        return _lowpass(values, t, pressure_cutoff)
+
+    runs = solution.runs
+    if gls:
+        weights = whitening(problem, solution, noise, smooth, pressure_cutoff, weighted)
+        solution = solve(problem, solution.values[:n_free], scales, bounds,
+                         whitening=weights, states=solution.values[n_free:])
+        runs += solution.runs
+    coeff_values = solution.values[:n_free]
+    cov, dof = covariance(problem, solution, noise=noise, smooth=smooth,
                           cutoff=pressure_cutoff,
                           realisations=_draws(realisations, pressure_cutoff, data), seed=seed,
                           fixed=_fixed_uncertainty(static, free, ties))
@@ -497,7 +538,7 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
                     "dynamic_residual_rms_m": rms_all,
                     "fitted": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")})
     result = DynamicFit(coeffs, est, rms_all, tuple(rms), states, pressure_cutoff,
-                        tuple(noise), solution.runs, fitted)
+                        tuple(noise), runs, fitted)
     object.__setattr__(result, "_problem", problem)
     object.__setattr__(result, "_solution", solution)
     return result
