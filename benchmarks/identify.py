@@ -7,8 +7,9 @@ Run from the repository root, on an otherwise idle machine:
 Scenario: Table 1's muscle C with 3 kg, three 10 s records sampled at 1 kHz (chirp,
 triangle, steps, bandwidth 0.3 Hz) with rig-like noise (10 um position, 1 kPa pressure),
 the static coefficients known; fit_dynamic with its defaults (damping free, pressure
-filtered at half the natural frequency, 2 ms Runge-Kutta steps, pressure-noise covariance
-propagated through the filtered noise's cosine modes). Also timed: the same fit with all ten
+filtered at half the natural frequency, 2 ms Runge-Kutta steps, a rough ordinary fit and
+then the generalised least squares weighted by the filtered pressure noise's cosine modes,
+whose covariance is propagated through the same modes). Also timed: the same fit with all ten
 coefficients free and the static test's points in the fit. Target: under 30 s for the damping
 fit.
 """

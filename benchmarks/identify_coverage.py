@@ -19,6 +19,14 @@ interval (the worst coefficient), the RMS of (estimate - truth) / standard error
 intervals that are honest, below 1 for wide ones), and the held-out prediction error. The same
 cases, at a smaller scale, are the tests in tests/test_identify_*.py. Not a timing benchmark:
 it lives here because it is run by hand and its output is quoted in the docs.
+
+Twenty repetitions say little: honest intervals put a coefficient at 16 of 20 or fewer in 1.6 %
+of studies, and the three muscles share their seeds' noise draws. ``--linear N`` adds what the
+first repetition's fit, linearised, predicts for seeds 0 to N - 1: each seed's error
+-A r0, r0 the residual its noise gives at the truth (position and force noise, and the
+filtered pressure noise through its cosine modes) and A the estimator's gain
+(J_w^T J_w)^-1 J_w^T W. It costs one replay of the modes, not N fits; on seeds 0-19 it
+reproduces the refits' counts to within one.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent.parent / "tests"))
 from identify_cases import MUSCLES, STATIC_KEYS, STATIC_PRESSURES, inside
+from scipy.fft import dct
 
 from pmctl import COEFFICIENT_KEYS
 from pmctl.identify import (
@@ -45,9 +54,48 @@ from pmctl.identify import (
     synthetic_record,
     synthetic_static,
 )
+from pmctl.identify._pressure_noise import noise_responses
+from pmctl.identify.dynamic import _lowpass
+from pmctl.model import net_muscle_force
 
 
-def study(index, reps, first=0):
+def linear_z(fit, coeffs, truth, points, free, seeds):
+    """(estimate - truth) / stderr of each seed as ``fit``'s linearisation predicts it.
+
+    Rows: seeds 0 .. seeds - 1 (their noise drawn as in :func:`study`); columns: ``free``.
+    """
+    problem, solution = fit._problem, fit._solution
+    Jw = solution.weigh(solution.jacobian, problem)
+    gain = solution.weigh(np.linalg.pinv(Jw).T, problem).T[:len(free)]     # A
+    sizes = [r["t"].size for r in truth]
+    ends = np.cumsum([0, *sizes])
+
+    def smooth(values, t):
+        return _lowpass(values, t, fit.pressure_cutoff)
+
+    per_mode = [gain[:, ends[r]:ends[r + 1]]
+                @ np.hstack([dr for dr, _ in noise_responses(problem, solution, r,
+                                                             fit.pressure_noise[r], smooth,
+                                                             fit.pressure_cutoff)])
+                for r in range(len(truth))]
+    stderr = np.array([fit.stderr[k] for k in free])
+    sigma_x, sigma_f = problem.sigma_x, problem.static["sigma"]
+    z = []
+    for seed in range(seeds):
+        move = np.zeros(len(free))
+        for r, rec in enumerate(truth):
+            noisy = measurement_noise(rec, RIG_NOISE, seed=10 * seed + r)
+            amplitudes = dct(noisy["P"] - rec["P"], type=1, norm="ortho") / fit.pressure_noise[r]
+            move -= per_mode[r] @ amplitudes[:per_mode[r].shape[1]]
+            move -= gain[:, ends[r]:ends[r + 1]] @ ((rec["x"] - noisy["x"]) / sigma_x[r])
+        static = measurement_noise(points, RIG_NOISE, seed=1000 + seed)
+        force = net_muscle_force(static["P"], static["x"], 0.0, coeffs)
+        move -= gain[:, ends[-1]:] @ ((force - static["F"]) / sigma_f)
+        z.append(move / stderr)
+    return np.array(z)
+
+
+def study(index, reps, first=0, linear=0):
     name, coeffs, spring, mass = MUSCLES[index]
     kw = {"T": 20.0, "dt": 1e-3, "bandwidth": 0.2, "settle": 0.5}
     band = (100e3, 600e3)
@@ -78,6 +126,8 @@ def study(index, reps, first=0):
         predictions.append(check.rms_error)
         print(f"{name} seed {seed}: {seconds[-1]:.0f} s, held-out RMS "
               f"{1e6 * check.rms_error:.1f} um, |z| max {np.max(np.abs(z[-1])):.2f}", flush=True)
+        if linear and seed == first:
+            predicted = linear_z(fit, coeffs, truth, points, free, linear)
     worst_static = min(static_hits, key=static_hits.get)
     worst_dynamic = min(dynamic_hits, key=dynamic_hits.get)
     rms_z = np.sqrt(np.mean(np.square(z), axis=0))
@@ -85,7 +135,17 @@ def study(index, reps, first=0):
           + ", ".join(f"{k} {v}" for k, v in static_hits.items()) + "; joint dynamic "
           + ", ".join(f"{k} {v}" for k, v in dynamic_hits.items()) + "; RMS z "
           + ", ".join(f"{k} {v:.2f}" for k, v in zip(free, rms_z, strict=True)), flush=True)
-    return {"muscle": name, "spring": spring, "mass": mass,
+    row = {}
+    if linear:
+        hits = np.sum(np.abs(predicted) < 1.96, axis=0)
+        rms = np.sqrt(np.mean(predicted**2, axis=0))
+        print(f"{name}, linearised, seeds 0-{linear - 1}: inside "
+              + ", ".join(f"{k} {v}" for k, v in zip(free, hits, strict=True)) + "; RMS z "
+              + ", ".join(f"{k} {v:.2f}" for k, v in zip(free, rms, strict=True)), flush=True)
+        row = {"linear": f"{hits.min()}/{linear} ({free[int(np.argmin(hits))]}) - "
+                         f"{hits.max()}/{linear}",
+               "linear_rms": f"{rms.min():.2f}-{rms.max():.2f}"}
+    return {**row, "muscle": name, "spring": spring, "mass": mass,
             "static": f"{static_hits[worst_static]}/{reps} ({worst_static})",
             "dynamic": f"{dynamic_hits[worst_dynamic]}/{reps} ({worst_dynamic})",
             "rms_z": f"{rms_z.min():.2f}-{rms_z.max():.2f}",
@@ -102,8 +162,10 @@ def main():
     parser.add_argument("--muscles", type=int, nargs="+", default=list(range(len(MUSCLES))),
                         help="indices into MUSCLES (default all)")
     parser.add_argument("--out", type=Path, default=None, help="Markdown table to write")
+    parser.add_argument("--linear", type=int, default=0, metavar="N",
+                        help="also the linearised prediction for seeds 0 to N - 1 (default none)")
     args = parser.parse_args()
-    rows = [study(i, args.reps, args.first_seed) for i in args.muscles]
+    rows = [study(i, args.reps, args.first_seed, args.linear) for i in args.muscles]
     lines = ["| muscle | spring | mass M [kg] | static: worst coefficient inside its 95 % "
              "interval | joint dynamic fit: worst inside | RMS of error / stderr | held-out "
              "RMS, median / worst [um] | fit time, median [s] | runs with a warning |",
@@ -111,6 +173,10 @@ def main():
     lines += [f"| {r['muscle']} | {r['spring']} | {r['mass']:g} | {r['static']} | "
               f"{r['dynamic']} | {r['rms_z']} | {r['held_out']} | {r['seconds']} | "
               f"{r['warned']} |" for r in rows]
+    if args.linear:
+        lines += ["", f"| muscle | linearised, seeds 0-{args.linear - 1}: inside its 95 % "
+                  "interval, worst - best | RMS of error / stderr |", "| --- | --- | --- |"]
+        lines += [f"| {r['muscle']} | {r['linear']} | {r['linear_rms']} |" for r in rows]
     table = "\n".join(lines) + "\n"
     print(table)
     if args.out is not None:
