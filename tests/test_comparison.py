@@ -70,8 +70,11 @@ def test_the_check_command_reproduces_its_committed_entry(tmp_path):
     out = tmp_path / "gains.json"
     assert main([*words[1:-2], "--out", str(out)]) == 0
     again = json.loads(out.read_text())["entries"]["check"]
-    for key in ("gains", "score", "fastest_pole", "max_pressure_rate"):
-        assert again[key] == pytest.approx(committed[key], rel=1e-9), key
+    assert again["gains"] == pytest.approx(committed["gains"], rel=1e-9)
+    # what the simulations measure carries their rounding, which differs between machines
+    # (1.3e-7 relative seen between two CPUs); the search's choice does not
+    for key in ("score", "fastest_pole", "max_pressure_rate"):
+        assert again[key] == pytest.approx(committed[key], rel=1e-6), key
     for key in ("params", "feasible", "at_bounds", "evaluations", "simulations", "message"):
         assert again[key] == committed[key], key
     # ADRC on its nominal plant has the poles (s + omega_c)^2 (s + omega_o)^3 (a triple

@@ -70,18 +70,24 @@ def test_monte_carlo_is_bit_identical_across_runs():
 
 
 @pytest.mark.slow
-def test_a_failing_monte_carlo_member_is_a_row_and_the_others_are_untouched():
+def test_a_failing_monte_carlo_member_is_a_row_and_the_others_are_untouched(monkeypatch):
     from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
 
+    from pmctl import studies  # noqa: PLC0415
     from pmctl.studies import draw_plants, run_members  # noqa: PLC0415
 
-    # with seed 2, plant 17 of 30 lets the PBC alone drive the muscle past H1 = 0
+    # plant 17 of 30 with half its force gain: H1 = F1 - B1 v - K1 x reaches 0 at half the
+    # contraction it would, well inside the reference's range, so the PBC run fails there.
+    # (A plant drawn at the margin fails or not with the machine's rounding.)
+    plants = draw_plants(30, seed=2)
+    plants["plant.F1"][17] *= 0.5
+    monkeypatch.setattr(studies, "draw_plants",
+                        lambda *args, **kwargs: {k: v.copy() for k, v in plants.items()})
     with ThreadPoolExecutor(2) as pool:
         table = monte_carlo("pbc", n=30, seed=2, executor=pool, chunk_size=10)
         failed = table[table["error"].notna()]
         assert failed["member"].tolist() == [17]
         assert "H1 = F1 - B1 v - K1 x" in failed["error"].iloc[0]
-        plants = draw_plants(30, seed=2)
         keep = [i for i in range(30) if i != 17]
         clean = run_members({"controller": "pbc", "plant": "C"},
                             {k: v[keep] for k, v in plants.items()}, executor=pool)
