@@ -26,7 +26,7 @@ first repetition's fit, linearised, predicts for seeds 0 to N - 1: each seed's e
 -A r0, r0 the residual its noise gives at the truth (position and force noise, and the
 filtered pressure noise through its cosine modes) and A the estimator's gain
 (J_w^T J_w)^-1 J_w^T W. It costs one replay of the modes, not N fits; on seeds 0-19 it
-reproduces the refits' RMS values to 0.04 and their counts to within one or two (the refits
+reproduces the refits' RMS values to 0.05 and their counts to within one or two (the refits
 run lower where they differ: their weighting moves with the data's own rough fit).
 """
 
