@@ -66,8 +66,8 @@ def linear_z(fit, coeffs, truth, points, free, seeds):
     Rows: seeds 0 .. seeds - 1 (their noise drawn as in :func:`study`); columns: ``free``.
     """
     problem, solution = fit._problem, fit._solution
-    Jw = solution.weigh(solution.jacobian, problem)
-    gain = solution.weigh(np.linalg.pinv(Jw).T, problem).T[:len(free)]     # A
+    Jw = solution.weigh(solution.jacobian)
+    gain = solution.weigh(np.linalg.pinv(Jw).T).T[:len(free)]     # A
     sizes = [r["t"].size for r in truth]
     ends = np.cumsum([0, *sizes])
 

@@ -185,8 +185,8 @@ def test_whitening_inverts_the_residual_covariance():
     # tr(I - W^2) = sum s^2 / (1 + s^2); a record without D and the static rows stay
     rng = np.random.default_rng(0)
     D = rng.normal(size=(300, 20)) * np.geomspace(0.05, 50.0, 20)
-    weights = Whitening.of([D, None])
-    W = weights.apply(np.eye(300 + 40 + 7), [300, 40])
+    weights = Whitening.of([D, None], [300, 40])
+    W = weights.apply(np.eye(300 + 40 + 7))
     np.testing.assert_allclose(W[:300, :300] @ (np.eye(300) + D @ D.T) @ W[:300, :300],
                                np.eye(300), atol=1e-10)
     np.testing.assert_array_equal(W[300:, 300:], np.eye(47))
@@ -203,8 +203,8 @@ def test_generalised_least_squares_reaches_the_gauss_markov_bound():
     # the whitened residual, so the two agree only if the noise is accounted for as it is
     base = [measurement_noise(r, RIG_NOISE, seed=20 + i) for i, r in enumerate(records(-1))]
     gls, ols = (fit_dynamic(base, M=[3.0, 6.0], static="C", estimator=e) for e in ("gls", "ols"))
-    problem, solution = gls._problem, gls._solution
-    Jw = solution.weigh(solution.jacobian, problem)
+    solution = gls._solution
+    Jw = solution.weigh(solution.jacobian)
     bound = np.diag(np.linalg.inv(Jw.T @ Jw))[:len(DAMPING)]
     np.testing.assert_allclose(np.diag(gls.estimates.covariance), bound, rtol=0.03)
     for key in DAMPING:                          # never wider than ordinary least squares

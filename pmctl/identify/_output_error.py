@@ -161,11 +161,9 @@ class Solution:
     runs: int
     whitening: Whitening | None = None     # the residual's weighting; None: white
 
-    def weigh(self, values, problem):
+    def weigh(self, values):
         """The whitening W applied to rows of the weighted residual (identity if white)."""
-        if self.whitening is None:
-            return values
-        return self.whitening.apply(values, [r["t"].size for r in problem.records])
+        return values if self.whitening is None else self.whitening.apply(values)
 
     def dynamic_residual(self, problem):
         """Unweighted dynamic residual of each record [m]."""
@@ -255,16 +253,12 @@ def solve(problem, values, scales, bounds, *, whitening=None, states=None, rough
         cache[key] = (np.concatenate(residual), J)
         return cache[key]
 
-    sizes = [x.size for x in x_meas]
-
-    def weigh(values):
-        return values if whitening is None else whitening.apply(values, sizes)
-
+    weigh = whitening.apply if whitening is not None else (lambda values: values)
+    tolerances = ({"xtol": 1e-6, "ftol": 1e-6, "gtol": 1e-6} if rough
+                  else {"xtol": 1e-10, "ftol": 1e-12, "gtol": 1e-10})
     best = least_squares(lambda q: weigh(evaluate(q)[0]), np.clip(q0, lower, upper),
                          jac=lambda q: weigh(evaluate(q)[1]), bounds=(lower, upper),
-                         method="trf", x_scale=1.0, xtol=1e-6 if rough else 1e-10,
-                         ftol=1e-6 if rough else 1e-12, gtol=1e-6 if rough else 1e-10,
-                         max_nfev=100)
+                         method="trf", x_scale=1.0, max_nfev=100, **tolerances)
     residual, J = evaluate(best.x)
     return Solution(best.x * scale, J / scale, residual, runs[0], whitening)
 
@@ -364,7 +358,7 @@ def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, 
     ones that would make s^2 a poor estimate.
     """
     J = solution.jacobian
-    Jw = solution.weigh(J, problem)
+    Jw = solution.weigh(J)
     norm = np.linalg.norm(Jw, axis=0)
     seen = norm > 0.0
     Js = Jw[:, seen] / norm[seen]
@@ -377,12 +371,12 @@ def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, 
         position = inverse
         dimensions = J.shape[0] - J.shape[1]
     else:
-        pseudo = finite @ solution.weigh(Jw, problem).T             # (J_w^T J_w)^-1 J_w^T W
+        pseudo = finite @ solution.weigh(Jw).T             # (J_w^T J_w)^-1 J_w^T W
         position = pseudo @ pseudo.T
         position[~seen, ~seen] = np.inf
         dimensions = J.shape[0] - solution.whitening.removed() - J.shape[1]
     dof = max(J.shape[0] - J.shape[1], 1)
-    w_residual = solution.weigh(solution.residual, problem)
+    w_residual = solution.weigh(solution.residual)
     rss = float(w_residual @ w_residual)
     extra = np.zeros_like(inverse)
     explained = 0.0
@@ -396,6 +390,6 @@ def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, 
         lam, V = np.linalg.eigh(fixed[1])
         E = S @ (V * np.sqrt(np.clip(lam, 0.0, None)))            # S C^(1/2)
         extra += (pseudo @ E) @ (pseudo @ E).T
-        explained += float(np.sum((solution.weigh(E, problem) - Jw @ (pseudo @ E)) ** 2))
+        explained += float(np.sum((solution.weigh(E) - Jw @ (pseudo @ E)) ** 2))
     s2 = max(rss - explained, 0.0) / max(dimensions, 1.0)
     return s2 * position + extra, dof

@@ -129,15 +129,17 @@ class Whitening:
     r"""W = (I + D D^T)^(-1/2) of each record's weighted residual; None: white (W = I).
 
     With D = U S V^T (thin SVD), W = I - U diag(1 - (1 + s^2)^(-1/2)) U^T.
-    ``bases`` holds U and ``shrink`` the diagonal, per record.
+    ``bases`` holds U and ``shrink`` the diagonal, per record; ``sizes`` the
+    records' sample counts (the residual's rows, then any static rows).
     """
 
     bases: tuple
     shrink: tuple
+    sizes: tuple
 
     @classmethod
-    def of(cls, responses):
-        """From each record's response matrix D (samples x modes), None for white."""
+    def of(cls, responses, sizes):
+        """From each record's response matrix D (samples x modes; None: white) and size."""
         bases, shrink = [], []
         for D in responses:
             if D is None:
@@ -147,12 +149,12 @@ class Whitening:
             U, s, _ = np.linalg.svd(D, full_matrices=False)
             bases.append(U)
             shrink.append(1.0 - 1.0 / np.sqrt(1.0 + s**2))
-        return cls(tuple(bases), tuple(shrink))
+        return cls(tuple(bases), tuple(shrink), tuple(sizes))
 
-    def apply(self, values, sizes):
-        """W times ``values`` (rows: the records' samples, of ``sizes``, then static rows)."""
+    def apply(self, values):
+        """W times ``values`` (rows: the records' samples, then static rows, left as they are)."""
         out, offset = np.array(values, dtype=float, copy=True), 0
-        for r, n in enumerate(sizes):
+        for r, n in enumerate(self.sizes):
             out[offset:offset + n] = self.block(out[offset:offset + n], r)
             offset += n
         return out
@@ -191,4 +193,4 @@ def whitening(problem, solution, noise, smooth, cutoff, weighted):
         chunks = [dr for dr, _ in noise_responses(problem, solution, r, noise[r], smooth,
                                                   cutoff)]
         responses.append(np.hstack(chunks))
-    return Whitening.of(responses)
+    return Whitening.of(responses, [rec["t"].size for rec in problem.records])
