@@ -26,8 +26,10 @@ first repetition's fit, linearised, predicts for seeds 0 to N - 1: each seed's e
 -A r0, r0 the residual its noise gives at the truth (position and force noise, and the
 filtered pressure noise through its cosine modes) and A the estimator's gain
 (J_w^T J_w)^-1 J_w^T W. It costs one replay of the modes, not N fits; on seeds 0-19 it
-reproduces the refits' RMS values to 0.05 and their counts to within one or two (the refits
-run lower where they differ: their weighting moves with the data's own rough fit).
+reproduces the refits' errors to within 0.4 standard errors (0.15 for F0 and F1) and
+their counts to within one.
+It also applies the issue's criterion (every coefficient inside at least 17 times of 20) to
+each block of 20 consecutive seeds, which tells how often exactly honest intervals meet it.
 """
 
 from __future__ import annotations
@@ -96,6 +98,14 @@ def linear_z(fit, coeffs, truth, points, free, seeds):
     return np.array(z)
 
 
+def block_passes(z, size=20, least=17):
+    """Per block of ``size`` consecutive seeds: is every coefficient inside its interval at
+    least ``least`` times? (The issue's criterion, applied to each block of linearised seeds.)
+    """
+    blocks = np.abs(z[:z.shape[0] // size * size]) < 1.96
+    return blocks.reshape(-1, size, z.shape[1]).sum(axis=1).min(axis=1) >= least
+
+
 def study(index, reps, first=0, linear=0):
     name, coeffs, spring, mass = MUSCLES[index]
     kw = {"T": 20.0, "dt": 1e-3, "bandwidth": 0.2, "settle": 0.5}
@@ -139,13 +149,16 @@ def study(index, reps, first=0, linear=0):
     row = {}
     if linear:
         hits = np.sum(np.abs(predicted) < 1.96, axis=0)
+        first20 = np.sum(np.abs(predicted[:20]) < 1.96, axis=0)
         rms = np.sqrt(np.mean(predicted**2, axis=0))
         print(f"{name}, linearised, seeds 0-{linear - 1}: inside "
               + ", ".join(f"{k} {v}" for k, v in zip(free, hits, strict=True)) + "; RMS z "
               + ", ".join(f"{k} {v:.2f}" for k, v in zip(free, rms, strict=True)), flush=True)
         row = {"linear": f"{hits.min()}/{linear} ({free[int(np.argmin(hits))]}) - "
                          f"{hits.max()}/{linear}",
-               "linear_rms": f"{rms.min():.2f}-{rms.max():.2f}"}
+               "linear_rms": f"{rms.min():.2f}-{rms.max():.2f}",
+               "first": f"{first20.min()}/20 ({free[int(np.argmin(first20))]})",
+               "blocks": block_passes(predicted)}
     return {**row, "muscle": name, "spring": spring, "mass": mass,
             "static": f"{static_hits[worst_static]}/{reps} ({worst_static})",
             "dynamic": f"{dynamic_hits[worst_dynamic]}/{reps} ({worst_dynamic})",
@@ -166,6 +179,8 @@ def main():
     parser.add_argument("--linear", type=int, default=0, metavar="N",
                         help="also the linearised prediction for seeds 0 to N - 1 (default none)")
     args = parser.parse_args()
+    if 0 < args.linear < 20:
+        parser.error(f"--linear needs at least 20 seeds (one block), got {args.linear}")
     rows = [study(i, args.reps, args.first_seed, args.linear) for i in args.muscles]
     lines = ["| muscle | spring | mass M [kg] | static: worst coefficient inside its 95 % "
              "interval | joint dynamic fit: worst inside | RMS of error / stderr | held-out "
@@ -176,8 +191,17 @@ def main():
               f"{r['warned']} |" for r in rows]
     if args.linear:
         lines += ["", f"| muscle | linearised, seeds 0-{args.linear - 1}: inside its 95 % "
-                  "interval, worst - best | RMS of error / stderr |", "| --- | --- | --- |"]
-        lines += [f"| {r['muscle']} | {r['linear']} | {r['linear_rms']} |" for r in rows]
+                  "interval, worst - best | RMS of error / stderr | seeds 0-19 of them: worst "
+                  "inside | blocks of 20 seeds with every coefficient inside at least 17 times "
+                  "|", "| --- | --- | --- | --- | --- |"]
+        lines += [f"| {r['muscle']} | {r['linear']} | {r['linear_rms']} | {r['first']} | "
+                  f"{r['blocks'].sum()} of {r['blocks'].size}"
+                  f"{'' if r['blocks'][0] else ' (not seeds 0-19)'} |" for r in rows]
+        if len(rows) > 1:
+            every = np.logical_and.reduce([r["blocks"] for r in rows])
+            lines += ["", f"In {every.sum()} of the {every.size} blocks every coefficient of "
+                      f"every muscle is inside at least 17 times"
+                      f"{'' if every[0] else '; seeds 0-19 are not one of them'}."]
     table = "\n".join(lines) + "\n"
     print(table)
     if args.out is not None:
