@@ -28,7 +28,7 @@ filtered pressure noise through its cosine modes) and A the estimator's gain
 (J_w^T J_w)^-1 J_w^T W. It costs one replay of the modes, not N fits; on seeds 0-19 it
 reproduces the refits' errors to within 0.4 standard errors (0.15 for F0 and F1) and
 their counts to within one.
-It also applies the issue's criterion (every coefficient inside at least 17 times of 20) to
+It also applies the 17-of-20 test (every coefficient inside at least 17 times of 20) to
 each block of 20 consecutive seeds, which tells how often exactly honest intervals meet it.
 """
 
@@ -100,7 +100,7 @@ def linear_z(fit, coeffs, truth, points, free, seeds):
 
 def block_passes(z, size=20, least=17):
     """Per block of ``size`` consecutive seeds: is every coefficient inside its interval at
-    least ``least`` times? (The issue's criterion, applied to each block of linearised seeds.)
+    least ``least`` times? (The 17-of-20 test, applied to each block of linearised seeds.)
     """
     blocks = np.abs(z[:z.shape[0] // size * size]) < 1.96
     return blocks.reshape(-1, size, z.shape[1]).sum(axis=1).min(axis=1) >= least
