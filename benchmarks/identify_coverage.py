@@ -62,10 +62,17 @@ from pmctl.identify.dynamic import _lowpass
 from pmctl.model import net_muscle_force
 
 
+def noisy_experiment(truth, points, seed):
+    """Repetition ``seed``'s noisy dynamic records and static points (the refits' and the
+    linearisation's draws, which must be the same)."""
+    return ([measurement_noise(r, RIG_NOISE, seed=10 * seed + i) for i, r in enumerate(truth)],
+            measurement_noise(points, RIG_NOISE, seed=1000 + seed))
+
+
 def linear_z(fit, coeffs, truth, points, free, seeds):
     """(estimate - truth) / stderr of each seed as ``fit``'s linearisation predicts it.
 
-    Rows: seeds 0 .. seeds - 1 (their noise drawn as in :func:`study`); columns: ``free``.
+    Rows: seeds 0 .. seeds - 1 (their noise from :func:`noisy_experiment`); columns: ``free``.
     """
     problem, solution = fit._problem, fit._solution
     Jw = solution.weigh(solution.jacobian)
@@ -86,12 +93,11 @@ def linear_z(fit, coeffs, truth, points, free, seeds):
     z = []
     for seed in range(seeds):
         move = np.zeros(len(free))
-        for r, rec in enumerate(truth):
-            noisy = measurement_noise(rec, RIG_NOISE, seed=10 * seed + r)
+        records, static = noisy_experiment(truth, points, seed)
+        for r, (rec, noisy) in enumerate(zip(truth, records, strict=True)):
             amplitudes = dct(noisy["P"] - rec["P"], type=1, norm="ortho") / fit.pressure_noise[r]
             move -= per_mode[r] @ amplitudes[:per_mode[r].shape[1]]
             move -= gain[:, ends[r]:ends[r + 1]] @ ((rec["x"] - noisy["x"]) / sigma_x[r])
-        static = measurement_noise(points, RIG_NOISE, seed=1000 + seed)
         force = net_muscle_force(static["P"], static["x"], 0.0, coeffs)
         move -= gain[:, ends[-1]:] @ ((force - static["F"]) / sigma_f)
         z.append(move / stderr)
@@ -121,10 +127,8 @@ def study(index, reps, first=0, linear=0):
         start = time.perf_counter()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            static = fit_static(measurement_noise(points, RIG_NOISE, seed=1000 + seed),
-                                spring=spring)
-            records = [measurement_noise(r, RIG_NOISE, seed=10 * seed + i)
-                       for i, r in enumerate(truth)]
+            records, points_seen = noisy_experiment(truth, points, seed)
+            static = fit_static(points_seen, spring=spring)
             fit = fit_dynamic(records, M=[mass, 2 * mass], static=static, free=free)
         seconds.append(time.perf_counter() - start)
         warned += bool(caught)
