@@ -33,7 +33,7 @@ import urllib.request
 from playwright.sync_api import sync_playwright
 
 import pmctl
-from pmctl.scenarios import paper_loop
+from pmctl.blocks.loops import paper_loop
 
 CHROMIUM = os.environ.get("PMCTL_CHROMIUM", "/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

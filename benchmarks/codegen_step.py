@@ -10,7 +10,7 @@ with a small C driver that calls <prefix>_step on the inputs a 10 s SIL run reco
 samples, replayed cyclically) and times the calls with clock_gettime. The object size is
 `size` of <prefix>.o (text, data, bss). For comparison: the step called from Python through
 ctypes, and the Python blocks' evaluation at one sample (outputs and forward-Euler update,
-as pmctl.sampled makes it). Times are medians of --repeat runs.
+as pmctl.sim.sampled makes it). Times are medians of --repeat runs.
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from pmctl.blocks.loops import paper_loop
 from pmctl.codegen import build, find_compiler, generate_c
 from pmctl.codegen.compiler import FLAGS, compile_c
-from pmctl.sampled import simulate_sampled
-from pmctl.scenarios import paper_loop
+from pmctl.sim.sampled import simulate_sampled
 
 DRIVER = r"""
 #define _POSIX_C_SOURCE 199309L

@@ -59,7 +59,7 @@ from pmctl.identify import (
 )
 from pmctl.identify._pressure_noise import noise_responses
 from pmctl.identify.dynamic import _lowpass
-from pmctl.model import net_muscle_force
+from pmctl.model.laws import net_muscle_force
 
 
 def noisy_experiment(truth, points, seed):

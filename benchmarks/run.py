@@ -31,8 +31,8 @@ import sampled
 from flat_rhs import make_rhs
 
 from pmctl import paper_loop, signal, simulate
-from pmctl.batch import simulate_batch
-from pmctl.studies import draw_plants, run_members
+from pmctl.sim.batch import simulate_batch
+from pmctl.studies.montecarlo import draw_plants, run_members
 
 
 def median_time(fn, repeat):

@@ -30,8 +30,8 @@ import time
 import numpy as np
 
 from pmctl import paper_loop, simulate
-from pmctl.sampled import simulate_sampled, simulate_sampled_batch
-from pmctl.studies import draw_plants
+from pmctl.sim.sampled import simulate_sampled, simulate_sampled_batch
+from pmctl.studies.montecarlo import draw_plants
 
 TARGET_RATIO = 3.0        # sampled fast / continuous fast, one run
 TARGET_BATCH = 5e-3       # s per member of a sampled batch at N = 1000

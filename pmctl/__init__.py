@@ -4,37 +4,60 @@ Blocks (each a ``control.NonlinearIOSystem``): :func:`muscle_plant`,
 :func:`friction`, :func:`reference`, :func:`pbc_controller`, :func:`ndo`,
 :func:`pid_controller`, :func:`smc_controller`, :func:`adrc_controller`,
 :func:`tracking_error`. Composition:
-:func:`closed_loop`, :func:`paper_loop`. Running: :func:`simulate`, :func:`metrics`.
-Drawing: :func:`plot_block_diagram`. Figures of the paper: :mod:`pmctl.figures`.
+:func:`closed_loop`, :func:`paper_loop`. Running: :func:`simulate`, :func:`simulate_sampled`,
+:func:`simulate_batch`, :func:`metrics`.
+Drawing: :func:`plot_block_diagram`. Figures of the paper: :mod:`pmctl.paper.figures`.
 Coefficients: :data:`TABLE1`. All quantities in SI units.
+
+The package is layered, each layer a folder that imports only from those below it:
+:mod:`pmctl.model` (coefficients and laws) <- :mod:`pmctl.blocks` <-
+:mod:`pmctl.codegen` <- :mod:`pmctl.sim` <- :mod:`pmctl.identify`,
+:mod:`pmctl.studies` <- :mod:`pmctl.app`, :mod:`pmctl.paper` <- ``pmctl.cli``.
 """
 
-from .adrc import adrc_controller
-from .coefficient_files import CoefficientSet, load_coefficients, save_coefficients
-from .coefficients import (
+from ._version import __version__ as __version__
+from .blocks import (
+    CONTROLLERS,
+    adrc_controller,
+    block_edges,
+    closed_loop,
+    controller_blocks,
+    friction,
+    lugre_friction,
+    muscle_plant,
+    ndo,
+    paper_loop,
+    pbc_controller,
+    pid_controller,
+    plot_block_diagram,
+    pressure_valve,
+    reference,
+    smc_controller,
+    stribeck_friction,
+    tracking_error,
+)
+from .model import (
     COEFFICIENT_KEYS,
     COEFFICIENT_UNITS,
     TABLE1,
     TABLE1_PRINTED,
+    CoefficientSet,
+    load_coefficients,
     resolve_coefficients,
+    save_coefficients,
     spring_breakpoint,
 )
-from .diagram import block_edges, plot_block_diagram
-from .friction import friction
-from .friction_models import lugre_friction, stribeck_friction
-from .loops import CONTROLLERS, closed_loop, controller_blocks, tracking_error
-from .metrics import METRIC_UNITS, metrics
-from .observer import ndo
-from .pbc import pbc_controller
-from .pid import pid_controller
-from .plant import muscle_plant
-from .reference import reference
-from .scenarios import paper_loop
-from .simulate import SOLVER_DEFAULTS, SimulationError, rest_state, signal, simulate
-from .smc import smc_controller
-from .valve import pressure_valve
-
-__version__ = "0.1.0"
+from .sim import (
+    METRIC_UNITS,
+    SOLVER_DEFAULTS,
+    SimulationError,
+    metrics,
+    rest_state,
+    signal,
+    simulate,
+    simulate_batch,
+    simulate_sampled,
+)
 
 __all__ = [
     "COEFFICIENT_KEYS",
@@ -67,6 +90,8 @@ __all__ = [
     "save_coefficients",
     "signal",
     "simulate",
+    "simulate_batch",
+    "simulate_sampled",
     "smc_controller",
     "spring_breakpoint",
     "stribeck_friction",

@@ -11,12 +11,12 @@ from matplotlib.figure import Figure
 
 from ._cli import Parser as _Parser
 from ._cli import fail as _fail
-from .coefficient_files import coefficients_argument
-from .loops import CONTROLLERS
-from .metrics import METRIC_UNITS, metrics
-from .report import ALL_FIGURES, write_figures
-from .scenarios import paper_loop
-from .simulate import signal, simulate
+from .blocks.loops import CONTROLLERS, paper_loop
+from .model.files import coefficients_argument
+from .paper.report import ALL_FIGURES, write_figures
+from .sim.metrics import METRIC_UNITS, metrics
+from .sim.signals import signal
+from .sim.simulate import simulate
 
 __all__ = ["COMMAND_MODULES", "main"]
 
@@ -24,7 +24,7 @@ __all__ = ["COMMAND_MODULES", "main"]
 #: the ``commands`` sub-parsers with ``set_defaults(run=function)``; ``function(args)``
 #: returns the exit code. They import their heavy dependencies only when run.
 COMMAND_MODULES: tuple = ("pmctl.identify.cli", "pmctl.codegen.cli", "pmctl.app.cli",
-                          "pmctl.comparison.cli")
+                          "pmctl.studies.comparison.cli")
 
 
 def _plot(resp, path, title):
@@ -164,7 +164,7 @@ def _figures(args):
 
 
 def _montecarlo(args):
-    from .studies import monte_carlo, plot_rms_distribution  # noqa: PLC0415 - 'studies' extra
+    from .studies.montecarlo import monte_carlo, plot_rms_distribution  # noqa: PLC0415 - 'studies' extra
 
     try:
         table = monte_carlo(args.controller, n=args.n, uncertainty=args.uncertainty,

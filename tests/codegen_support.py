@@ -10,9 +10,9 @@ from functools import cache
 
 import pytest
 
+from pmctl.blocks.loops import paper_loop
 from pmctl.codegen import build, find_compiler, generate_c
-from pmctl.sampled import position_sensor, simulate_sampled
-from pmctl.scenarios import paper_loop
+from pmctl.sim.sampled import position_sensor, simulate_sampled
 
 IN_CI = os.environ.get("CI", "").lower() == "true"
 

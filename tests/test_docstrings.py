@@ -34,8 +34,10 @@ PENDING = {}
 
 
 def public_modules():
-    names = sorted(m.name for m in pkgutil.iter_modules(pmctl.__path__) if m.name[0] != "_")
-    return [pmctl] + [importlib.import_module(f"pmctl.{name}") for name in names]
+    """pmctl and every module of its layers whose dotted name has no private part."""
+    names = sorted(m.name for m in pkgutil.walk_packages(pmctl.__path__, "pmctl.")
+                   if not any(part.startswith("_") for part in m.name.split(".")))
+    return [pmctl] + [importlib.import_module(name) for name in names]
 
 
 def public_callables():
@@ -54,10 +56,13 @@ PUBLIC = public_callables()
 
 def test_public_api_is_found():
     modules = {m.__name__ for m in public_modules()}
-    assert {"pmctl.figures", "pmctl.tuning", "pmctl.scenarios", "pmctl.report", "pmctl.model",
-            "pmctl.coefficients", "pmctl.diagram"} <= modules
-    for name in ("pmctl.loops.closed_loop", "pmctl.simulate.simulate", "pmctl.pbc.pbc_controller",
-                 "pmctl.figures.fig05", "pmctl.tuning.tune_pid", "pmctl.figures.FigureResult"):
+    assert {"pmctl.paper.figures", "pmctl.studies.tuning", "pmctl.paper.scenarios",
+            "pmctl.paper.report", "pmctl.model.laws", "pmctl.model.coefficients",
+            "pmctl.blocks.diagram", "pmctl.sim.sampled.fast", "pmctl.studies.comparison.study",
+            "pmctl.codegen.sil", "pmctl.identify.static"} <= modules
+    for name in ("pmctl.blocks.loops.closed_loop", "pmctl.sim.simulate.simulate",
+                 "pmctl.blocks.pbc.pbc_controller", "pmctl.paper.figures.fig05",
+                 "pmctl.studies.tuning.tune_pid", "pmctl.paper.figures.FigureResult"):
         assert name in PUBLIC
     assert {"PR01", "PR02"} <= CHECKS
 

@@ -9,7 +9,7 @@ per object from its docstring. A function added to an ``__all__`` therefore
 appears in the reference without editing the docs.
 
 Every object is documented once, in the module that defines it
-(``pmctl.loops.closed_loop``), so that the references in its docstring resolve
+(``pmctl.blocks.loops.closed_loop``), so that the references in its docstring resolve
 as they do in Python, relative to that module. The short names that
 ``import pmctl`` provides (``pmctl.closed_loop``), which the docstrings and pages
 use, are resolved to those pages by a ``missing-reference`` handler.
@@ -92,7 +92,7 @@ def build_pages(package_name):
     pages : dict
         ``{"index.rst": text, "<package>.<module>.rst": text, ...}``.
     aliases : dict
-        ``{"pmctl.closed_loop": "pmctl.loops.closed_loop", ...}``: each name of
+        ``{"pmctl.closed_loop": "pmctl.blocks.loops.closed_loop", ...}``: each name of
         the package's ``__all__`` that is documented under its module.
     documented : set of str
         Full names of the objects that get a page of their own.

@@ -18,7 +18,7 @@ loop and one run of it), :class:`Runner` (debounced background runs) and
 
 from __future__ import annotations
 
-from ..coefficients import TABLE1
+from ..model.coefficients import TABLE1
 from .export import python_snippet
 from .runs import Runner, TunerRun, build_loop, run_settings
 from .settings import GainSlider, TunerSettings, gain_sliders, slider_range

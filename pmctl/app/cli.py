@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .._cli import fail
-from ..coefficient_files import coefficients_argument
+from ..model.files import coefficients_argument
 
 __all__ = ["register", "serve"]
 

@@ -8,7 +8,7 @@ shows. The tests execute it and compare.
 
 from __future__ import annotations
 
-from ..coefficients import TABLE1
+from ..model.coefficients import TABLE1
 from .runs import SAMPLED_TOLERANCES
 from .settings import STATIC_RATIO
 
@@ -52,7 +52,7 @@ def python_snippet(settings):
     lines = ['"""Rebuild and simulate the loop set up in the pmctl tuner."""', "",
              "import pmctl"]
     if s.sampled:
-        lines.append("from pmctl.sampled import position_sensor, simulate_sampled")
+        lines.append("from pmctl.sim.sampled import position_sensor, simulate_sampled")
     lines += ["", f"model = {_coeffs(s.model)}          # the controller's coefficient set",
               f"plant = {_coeffs(s.plant)}          # the simulated muscle's",
               f"controller, observer = pmctl.controller_blocks({s.controller!r}, model, "

@@ -23,9 +23,9 @@ import panel as pn
 from bokeh.models import BoxAnnotation, ColumnDataSource, CustomJSTickFormatter, Span
 from bokeh.plotting import figure
 
-from .. import loops
-from ..coefficients import TABLE1
-from ..simulate import signal
+from ..blocks import loops
+from ..model.coefficients import TABLE1
+from ..sim.signals import signal
 from .export import python_snippet
 from .runs import METRIC_DISPLAY, Runner, format_metric
 from .settings import FRICTION_MODELS, TunerSettings, coefficients, gain_sliders

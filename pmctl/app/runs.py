@@ -2,7 +2,7 @@
 
 :func:`build_loop` turns :class:`~pmctl.app.TunerSettings` into a loop of
 :func:`pmctl.closed_loop`; :func:`run_settings` simulates it with
-:func:`pmctl.simulate` (or :func:`pmctl.sampled.simulate_sampled`) and scores it with
+:func:`pmctl.simulate` (or :func:`pmctl.simulate_sampled`) and scores it with
 :func:`pmctl.metrics`, returning a failure as a message instead of raising;
 :class:`Runner` runs the latest requested settings in a background thread once the
 requests have paused for a moment (debounce), so that a page that asks for runs never
@@ -18,16 +18,16 @@ import time
 import traceback
 from dataclasses import dataclass, field
 
-from .. import loops
-from .._limits import VALID_PRESSURE_RANGE
-from ..friction import friction
-from ..friction_models import lugre_friction, stribeck_friction
-from ..metrics import metrics
-from ..plant import muscle_plant
-from ..reference import reference
-from ..sampled import position_sensor, simulate_sampled
-from ..simulate import simulate
-from ..valve import pressure_valve
+from ..blocks import loops
+from ..blocks._limits import VALID_PRESSURE_RANGE
+from ..blocks.friction import friction
+from ..blocks.friction_models import lugre_friction, stribeck_friction
+from ..blocks.plant import muscle_plant
+from ..blocks.reference import reference
+from ..blocks.valve import pressure_valve
+from ..sim.metrics import metrics
+from ..sim.sampled import position_sensor, simulate_sampled
+from ..sim.simulate import simulate
 from .settings import STATIC_RATIO, coefficients
 
 __all__ = ["METRIC_DISPLAY", "SAMPLED_TOLERANCES", "Runner", "TunerRun", "build_loop",

@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
-from .. import loops
-from ..coefficient_files import coefficients_argument
-from ..coefficients import TABLE1
+from ..blocks import loops
+from ..model.coefficients import TABLE1
+from ..model.files import coefficients_argument
 
 __all__ = ["FRICTION_MODELS", "GainSlider", "TunerSettings", "gain_sliders", "slider_range"]
 
@@ -86,7 +86,7 @@ class TunerSettings:
     -----
     The loop these settings build is that of :func:`pmctl.closed_loop`, simulated
     with :func:`pmctl.simulate` (continuous) or
-    :func:`pmctl.sampled.simulate_sampled` (``Ts > 0``).
+    :func:`pmctl.simulate_sampled` (``Ts > 0``).
 
     Examples
     --------
@@ -263,7 +263,7 @@ def slider_range(bound, default):
 
     Examples
     --------
-    >>> from pmctl._block import Bound
+    >>> from pmctl.blocks._block import Bound
     >>> from pmctl.app import slider_range
     >>> slider_range(Bound("damping injection gain", "N s/m", lower=0.0), 50.0)
     (0.5, 5000.0, True)

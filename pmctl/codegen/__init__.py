@@ -2,7 +2,7 @@
 
 :func:`generate_c` writes C99 code of a :func:`~pmctl.pbc_controller` (with or
 without its :func:`~pmctl.ndo`) or a :func:`~pmctl.pid_controller` that does at
-every sample what :mod:`pmctl.sampled` does with the Python blocks, with the
+every sample what :mod:`pmctl.sim.sampled` does with the Python blocks, with the
 blocks' parameters. :func:`build` compiles it with the system's C compiler and
 loads it; ``simulate_sampled(loop, digital=compiled)`` runs the compiled
 controller in place of the Python blocks (software in the loop, SIL).
@@ -10,8 +10,8 @@ controller in place of the Python blocks (software in the loop, SIL).
 
 :func:`compile_continuous` does the other half of a sampled loop: the plant,
 friction and valve between two samples, with the integrator, compiled once per
-loop structure; :func:`pmctl.sampled.simulate_sampled` and
-:func:`~pmctl.sampled.simulate_sampled_batch` run on it where they can.
+loop structure; :func:`pmctl.simulate_sampled` and
+:func:`~pmctl.sim.sampled.simulate_sampled_batch` run on it where they can.
 """
 
 from .compiler import STATUS, CompiledController, CompilerError, StepResult, build, find_compiler

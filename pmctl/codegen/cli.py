@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._cli import fail
-from ..coefficient_files import coefficients_argument
-from ..loops import CONTROLLERS, controller_blocks
+from ..blocks.loops import CONTROLLERS, controller_blocks
+from ..model.files import coefficients_argument
 
 __all__ = ["register"]
 
@@ -22,7 +22,7 @@ def register(commands):
     parser = commands.add_parser(
         "codegen", help="write C99 code of a controller (and an FMI 2.0 FMU of it)",
         description="Write <prefix>.h, <prefix>.c and <prefix>.json of a controller with the "
-        "parameters given, as pmctl.sampled runs it; --fmu also compiles an FMI 2.0 "
+        "parameters given, as pmctl.sim.sampled runs it; --fmu also compiles an FMI 2.0 "
         "Co-Simulation FMU (needs a C compiler and FMPy).")
     parser.add_argument("--controller", choices=CONTROLLERS, default="pbcndo")
     parser.add_argument("--coeffs", default="C", metavar="C|C1|C2|FILE",

@@ -186,9 +186,9 @@ class CompiledController:
     -----
     It holds one parameter struct (``<prefix>_default_params`` at load) and one
     state; its method ``step`` calls ``<prefix>_step`` on them. Passed as
-    ``digital=`` to :func:`pmctl.sampled.simulate_sampled` it replaces the
+    ``digital=`` to :func:`pmctl.simulate_sampled` it replaces the
     Python controller and observer of the loop (its method ``sampled_part``
-    gives the loop its digital part; ``simulate_sampled`` is a shortcut).
+    gives the loop its digital part).
     """
 
     def __init__(self, code, library):
@@ -301,18 +301,25 @@ class CompiledController:
         return StepResult(int(status), self._out.P,
                           self._out.d_hat if "d_hat" in self.code.outputs else None)
 
-    def sampled_part(self, loop, *, Ts, params=None):
+    def sampled_part(self, loop, *, Ts, params=None, sample_pass):
         """The compiled controller as the digital part of a sampled loop (the hook of ``digital=``).
+
+        The sampled loop calls it: ``simulate_sampled(loop, digital=compiled)``
+        (:func:`pmctl.simulate_sampled`) runs this code in place of the loop's
+        Python controller and observer (software in the loop).
 
         Parameters
         ----------
-        loop : pmctl.engine.CompiledLoop
+        loop : pmctl.sim.engine.CompiledLoop
             The loop whose controller (and observer) the code was generated from.
         Ts : float
             Sample period [s]; must be the compiled one.
         params : mapping, optional
             Overrides keyed like the loop's params; those of the controller and
             observer reach the C parameters of the run (not this object's).
+        sample_pass : callable
+            The loop's evaluation of every block at a sample, handed over by the
+            sampled loop.
 
         Returns
         -------
@@ -321,48 +328,7 @@ class CompiledController:
         """
         from .sil import CompiledPart  # noqa: PLC0415 - loaded when a loop runs
 
-        return CompiledPart(self, loop, Ts, params)
-
-    def simulate_sampled(self, sys, T=10.0, *, Ts=0.01, sensor=None, x0=None, params=None,
-                         method=None, rtol=1e-10, atol=1e-12, engine="fast"):
-        """Run the loop with this compiled controller as its digital part (SIL).
-
-        ``simulate_sampled(sys, ..., digital=self)`` of :mod:`pmctl.sampled`.
-
-        Parameters
-        ----------
-        sys : control.InterconnectedSystem
-            The loop whose controller (and observer) the code was generated from.
-        T : float, default 10.0
-            End time [s].
-        Ts : float, default 0.01
-            Sample period [s]; must be the compiled one.
-        sensor : PositionSensor, optional
-            What the controller reads as ``x`` and ``v``.
-        x0 : array, optional
-            Initial state; default :func:`~pmctl.rest_state`.
-        params : mapping, optional
-            Overrides keyed like ``sys.params``; those of the controller and
-            observer reach the C parameters too.
-        method : str, optional
-            ``solve_ivp`` method between samples (see :func:`pmctl.sampled.simulate_sampled`).
-        rtol, atol : float, default 1e-10, 1e-12
-            Tolerances between samples.
-        engine : {"fast", "python", "reference"}, default "fast"
-            The engine of :func:`pmctl.sampled.simulate_sampled`.
-
-        Returns
-        -------
-        control.TimeResponseData
-            As :func:`pmctl.sampled.simulate_sampled`'s, with two more attributes:
-            ``controller_inputs`` (a structured array: ``time`` and what the C
-            step read, ``x, v, x_ref, v_ref, a_ref``) and ``controller_status``.
-        """
-        from ..sampled import simulate_sampled  # noqa: PLC0415 - loaded when a loop runs
-
-        return simulate_sampled(sys, T, Ts=Ts, digital=self, sensor=sensor, x0=x0,
-                                params=params, method=method, rtol=rtol, atol=atol,
-                                engine=engine)
+        return CompiledPart(self, loop, Ts, params, sample_pass=sample_pass)
 
 
 def _get(struct, key):

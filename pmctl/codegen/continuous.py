@@ -1,11 +1,11 @@
 """The continuous part of a sampled loop as compiled C: plant, friction and valve between samples.
 
 Between two samples only the continuous part of a loop moves
-(:class:`pmctl.sampled_fast.ContinuousPart`); in Python each of its evaluations
+(:class:`pmctl.sim.sampled.fast.ContinuousPart`); in Python each of its evaluations
 costs several microseconds, and the paper's loop needs about 200 of them per
 sample. :func:`compile_continuous` renders the same blocks from the templates
 ``continuous*.c`` (the plant through the shared muscle model ``model_spring.c``)
-together with the DOP853 integrator of :mod:`pmctl.sampled_batch`, compiles it
+together with the DOP853 integrator of :mod:`pmctl.sim.sampled.batch`, compiles it
 once per loop structure with the system's C compiler and loads it. Parameters are
 not baked into the code: every call passes each member's values, read from the
 blocks' parameters, so one build serves every parameter set and batch member.
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import DOP853
 
-from .. import __version__
+from .._version import __version__
 from .blocks import Part, _law
 from .compiler import FLAGS, _library_suffix, compile_c, find_compiler
 from .generate import _literals, _template, _weight
@@ -45,7 +45,23 @@ STEP_STATUS = {0: "ok", 1: "spring lines parallel but distinct (Km1 = Kn1, Km0 !
 
 
 def step_failure(status, h_min, t0, t1):
-    """Why a member's interval from ``t0`` to ``t1`` [s] failed, from its status code."""
+    """Why a member's interval from ``t0`` to ``t1`` failed, from its status code.
+
+    Parameters
+    ----------
+    status : int
+        The compiled integrator's status code of the member (a key of
+        :data:`STEP_STATUS`; 2: the step size fell below ``h_min``).
+    h_min : float
+        Smallest step size allowed [s].
+    t0, t1 : float
+        Start and end of the failed interval [s].
+
+    Returns
+    -------
+    str
+        The reason, with the interval, for the run's error message.
+    """
     reason = (f"step size fell below {h_min:g} s" if status == 2
               else STEP_STATUS[int(status)])
     return f"{reason} between t = {t0:.4g} and {t1:.4g} s"
@@ -92,7 +108,7 @@ def continuous_source(part):
 
     Parameters
     ----------
-    part : pmctl.sampled_fast.ContinuousPart
+    part : pmctl.sim.sampled.fast.ContinuousPart
         The continuous part of a sampled loop.
 
     Returns
@@ -218,7 +234,7 @@ def compile_continuous(part, *, cc=None):
 
     Parameters
     ----------
-    part : pmctl.sampled_fast.ContinuousPart
+    part : pmctl.sim.sampled.fast.ContinuousPart
         The part: which blocks move between samples and how they are wired.
     cc : str, optional
         C compiler; default :func:`~pmctl.codegen.find_compiler`.
@@ -239,8 +255,8 @@ def compile_continuous(part, *, cc=None):
     --------
     >>> from pmctl import closed_loop
     >>> from pmctl.codegen.continuous import compile_continuous
-    >>> from pmctl.engine import CompiledLoop
-    >>> from pmctl.sampled_fast import ContinuousPart
+    >>> from pmctl.sim.engine import CompiledLoop
+    >>> from pmctl.sim.sampled.fast import ContinuousPart
     >>> part = ContinuousPart(CompiledLoop(closed_loop("pbcndo")), ["pbc", "ndo"])
     >>> compile_continuous(part).keys[:2]
     ['plant.F0', 'plant.F1']
@@ -276,7 +292,7 @@ class CompiledContinuousPart:
 
     Parameters
     ----------
-    part : pmctl.sampled_fast.ContinuousPart
+    part : pmctl.sim.sampled.fast.ContinuousPart
         The part it was compiled from.
     layout : object
         Where each block finds its states, inputs, outputs and parameters.

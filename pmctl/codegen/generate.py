@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..coefficients import COEFFICIENT_KEYS, COEFFICIENT_UNITS
-from ..model import pressure_for_net_force
-from ..simulate import _positive
+from .._version import __version__
+from ..blocks._checks import check_positive
+from ..model.coefficients import COEFFICIENT_KEYS, COEFFICIENT_UNITS
+from ..model.laws import pressure_for_net_force
 from .blocks import controller_parts
 
 __all__ = ["REALS", "GeneratedCode", "generate_c"]
@@ -180,7 +180,7 @@ def _member(prefix, name, unit, text, width):
 
 def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="double",
                out_dir, params=None):
-    r"""Write C99 code of a controller (and its observer) as :mod:`pmctl.sampled` runs them.
+    r"""Write C99 code of a controller (and its observer) as :mod:`pmctl.sim.sampled` runs them.
 
     Parameters
     ----------
@@ -216,7 +216,7 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
 
     Notes
     -----
-    ``<prefix>_step`` does at a sample t_k what :func:`pmctl.sampled.simulate_sampled`
+    ``<prefix>_step`` does at a sample t_k what :func:`pmctl.simulate_sampled`
     does with the Python blocks: the observer's estimate
     :math:`\hat\omega_k = z_k + c_1 e_k + c_2 (\dot e_k + e_k)`, the law's pressure
     :math:`P_k` (eq. 38, with the spring branch on which it lies, clipped to
@@ -241,7 +241,7 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
     if real not in REALS:
         raise ValueError(f"real must be one of {', '.join(map(repr, REALS))}, got {real!r}")
     _identifier("prefix", prefix)
-    Ts = _positive("sample period Ts", Ts, "s")
+    Ts = check_positive("sample period Ts", Ts, "s")
     parts = controller_parts(controller, observer, params)
     for part in parts:
         _identifier("block name", part.name)
@@ -281,7 +281,7 @@ def _literals(real):
 
 
 def _weight(part, lit, real):
-    """The damping blend w of pmctl.model.damping_coefficients for the block's rule."""
+    """The damping blend w of pmctl.model.laws.damping_coefficients for the block's rule."""
     signature = inspect.signature(pressure_for_net_force).parameters
     rule = part.info.options.get("damping", signature["rule"].default)
     if rule == "velocity":

@@ -1,7 +1,7 @@
 """Software in the loop: the compiled controller as the digital part of a sampled loop.
 
 :class:`CompiledPart` plugs a :class:`~pmctl.codegen.CompiledController` into the
-one sampled loop of :func:`pmctl.sampled.simulate_sampled` (either engine) in
+one sampled loop of :func:`pmctl.simulate_sampled` (either engine) in
 place of the Python controller and observer blocks: at every sample the
 compiled ``<prefix>_step`` reads what they would read (the sensor's reading,
 the reference) and its pressure and estimate are held until the next sample.
@@ -15,7 +15,6 @@ import ctypes
 
 import numpy as np
 
-from .._sampled_loop import sample_pass
 from .blocks import controller_parts
 
 __all__ = ["CompiledPart"]
@@ -62,13 +61,17 @@ class CompiledPart:
     ----------
     compiled : CompiledController
         From :func:`~pmctl.codegen.build`.
-    loop : pmctl.engine.CompiledLoop
+    loop : pmctl.sim.engine.CompiledLoop
         The loop whose controller (and observer) the code was generated from.
     Ts : float
         Sample period [s]; must be the compiled one.
     params : mapping, optional
         Overrides keyed like ``sys.params``; those of the controller and observer
         are applied to the C parameters of this run as well.
+    sample_pass : callable
+        The sampled loop's evaluation of every block at a sample
+        (``sample_pass(loop, t, x, u_ext, digital_steps, measured, held)``):
+        the loop hands it over, so that this module runs no simulator of its own.
 
     Raises
     ------
@@ -86,8 +89,9 @@ class CompiledPart:
     C inputs) and ``controller_status`` (see :data:`~pmctl.codegen.STATUS`).
     """
 
-    def __init__(self, compiled, loop, Ts, params=None):
+    def __init__(self, compiled, loop, Ts, params=None, *, sample_pass):
         self.compiled, self.loop = compiled, loop
+        self._pass = sample_pass
         self._run_params = _check_match(compiled, loop.sys, params, Ts)
         code = compiled.code
         steps = {s.block.name: s for s in loop._order}
@@ -113,8 +117,8 @@ class CompiledPart:
         return held
 
     def sample(self, k, t, x, u_ext, measured):
-        """One C step at sample ``k``; returns what :func:`pmctl._sampled_loop.sample_pass` does."""
-        _, u_all, _ = sample_pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
+        """One C step at sample ``k``; returns what the loop's ``sample_pass`` does."""
+        _, u_all, _ = self._pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
         signals = dict.fromkeys(_MEASURED, 0.0)     # a_ref = 0 if no block reads it
         for step in reversed(self.steps):           # the controller's reading wins
             u = u_all[step.inputs]
@@ -130,7 +134,7 @@ class CompiledPart:
         self._status.append(self.compiled._step(*self._refs))
         self._held = self._hold({name: getattr(self._out, name)
                                  for name in self.compiled.code.outputs})
-        return sample_pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
+        return self._pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
 
     def advance(self, t, x, u_all, Ts):
         """Write the forward-Euler step the C code made into the loop's state ``x``."""

@@ -26,8 +26,8 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import savgol_coeffs, savgol_filter
 
-from ..coefficients import COEFFICIENT_KEYS, spring_breakpoint
-from ..model import damping_coefficients, net_muscle_force
+from ..model.coefficients import COEFFICIENT_KEYS, spring_breakpoint
+from ..model.laws import damping_coefficients, net_muscle_force
 from ._pressure_noise import Whitening, noise_responses
 from .replay import replay
 

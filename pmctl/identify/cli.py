@@ -63,7 +63,7 @@ def run(args):
     int
         0 on success, 2 on bad input (one line on stderr).
     """
-    from ..coefficient_files import save_coefficients  # noqa: PLC0415
+    from ..model.files import save_coefficients  # noqa: PLC0415
     from .dynamic import fit_dynamic  # noqa: PLC0415
     from .static import fit_static  # noqa: PLC0415
 
@@ -96,7 +96,7 @@ def run(args):
 
 
 def _report(static, dynamic):
-    from ..coefficients import COEFFICIENT_UNITS  # noqa: PLC0415
+    from ..model.coefficients import COEFFICIENT_UNITS  # noqa: PLC0415
 
     units = {**COEFFICIENT_UNITS, "P_star": "Pa"}
 

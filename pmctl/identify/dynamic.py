@@ -71,10 +71,10 @@ from matplotlib.figure import Figure
 from scipy.optimize import least_squares
 from scipy.signal import butter, sosfiltfilt
 
-from .._checks import check_damping
-from ..coefficient_files import CoefficientSet
-from ..coefficients import COEFFICIENT_KEYS, resolve_coefficients, spring_breakpoint
-from ..model import spring_coefficients
+from ..blocks._checks import check_damping
+from ..model.coefficients import COEFFICIENT_KEYS, resolve_coefficients, spring_breakpoint
+from ..model.files import CoefficientSet
+from ..model.laws import spring_coefficients
 from ._output_error import (
     Problem,
     covariance,

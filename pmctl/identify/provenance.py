@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..coefficient_files import file_sha256
+from ..model.files import file_sha256
 
 __all__ = ["source_entry"]
 

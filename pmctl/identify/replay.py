@@ -13,7 +13,7 @@ step, the stages at actual samples and the samples in between from the cubic
 Hermite interpolant through the step's ends. A step in which the pressure
 crosses the spring law's breakpoint P* is split at the crossing, where the law
 has a kink. The block function is
-called on arrays of members, as in :mod:`pmctl.batch`.
+called on arrays of members, as in :mod:`pmctl.sim.batch`.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..coefficients import spring_breakpoint
-from ..plant import muscle_plant
+from ..blocks.plant import muscle_plant
+from ..model.coefficients import spring_breakpoint
 
 __all__ = ["Replay", "replay"]
 
@@ -99,7 +99,7 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
         Initial contraction [m] and velocity [m/s] of each member at its
         record's first time.
     damping : str, default "velocity"
-        Inflation/deflation rule of the plant (see :mod:`pmctl.model`).
+        Inflation/deflation rule of the plant (see :mod:`pmctl.model.laws`).
     max_step : float, default 1e-3
         Longest Runge-Kutta step [s]; a longer sample interval is split, shorter
         uniform ones are stepped over in pairs (or fours, ...).

@@ -33,7 +33,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy.optimize import least_squares, minimize_scalar
 
-from ..coefficient_files import CoefficientSet
+from ..model.files import CoefficientSet
 from ._stats import Estimates, IdentifiabilityWarning, estimates, warn_correlated
 from .data import read_measurements
 from .provenance import source_entry
@@ -121,7 +121,7 @@ class StaticFit:
 
 
 def _force(P, x, c):
-    from ..model import spring_coefficients  # noqa: PLC0415 - keeps the import graph flat
+    from ..model.laws import spring_coefficients  # noqa: PLC0415 - keeps the import graph flat
 
     K0, K1 = spring_coefficients(P, c)
     return c["F0"] + c["F1"] * P - (K0 + K1 * P) * x
@@ -221,7 +221,7 @@ def held_pressure_noise(P):
 
 def _weights(P, x, residual, values, sigma_P):
     """Row weights 1 / sqrt(sigma_F^2 + (H1 sigma_P)^2): force noise plus pressure noise."""
-    from ..model import spring_coefficients  # noqa: PLC0415
+    from ..model.laws import spring_coefficients  # noqa: PLC0415
 
     _, K1 = spring_coefficients(P, values)
     H1 = values["F1"] - K1 * x                     # dF/dP at rest

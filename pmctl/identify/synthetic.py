@@ -2,7 +2,7 @@
 
 They let a user try the identification end to end before the rig exists, and
 let the tests check the fits against the truth. The *true* quantities come
-from pmctl's own model (:mod:`pmctl.model`, :func:`~pmctl.muscle_plant`); what
+from pmctl's own model (:mod:`pmctl.model.laws`, :func:`~pmctl.muscle_plant`); what
 is *recorded* adds rig-like white noise to each measured column.
 """
 
@@ -12,11 +12,11 @@ import math
 
 import numpy as np
 
-from ..coefficient_files import CoefficientSet
-from ..coefficients import resolve_coefficients
-from ..model import spring_coefficients
-from ..plant import muscle_plant
-from ..simulate import simulate
+from ..blocks.plant import muscle_plant
+from ..model.coefficients import resolve_coefficients
+from ..model.files import CoefficientSet
+from ..model.laws import spring_coefficients
+from ..sim.simulate import simulate
 
 __all__ = ["RIG_NOISE", "example_muscle", "measurement_noise", "synthetic_record",
            "synthetic_static"]
@@ -171,7 +171,7 @@ def synthetic_record(coeffs, profile, *, M, g=9.81, damping="velocity", noise=No
     g : float, default 9.81
         Gravitational acceleration [m/s^2].
     damping : str, default "velocity"
-        Inflation/deflation rule of the true muscle (see :mod:`pmctl.model`).
+        Inflation/deflation rule of the true muscle (see :mod:`pmctl.model.laws`).
     noise : mapping or False, optional
         Measurement noise (see :func:`measurement_noise`); False for none.
         Default none.

@@ -1,0 +1,54 @@
+"""The loop's blocks, each a ``control.NonlinearIOSystem``, and their composition.
+
+One module per block: the muscle and its load (:mod:`~pmctl.blocks.plant`),
+friction (:mod:`~pmctl.blocks.friction`, and Stribeck/LuGre in
+:mod:`~pmctl.blocks.friction_models`), the reference (eq. 54), the pressure
+valve, the controllers (PBC, PID, SMC, ADRC) and the observer (NDO).
+:mod:`~pmctl.blocks.loops` wires them as Figure 2 does and
+:mod:`~pmctl.blocks.diagram` draws the wiring. Blocks read the model
+(:mod:`pmctl.model`) and nothing above it. Inputs, outputs and states are named
+and in SI units; every block's docstring lists them.
+"""
+
+from .adrc import adrc_controller, eso_step_response
+from .diagram import block_edges, plot_block_diagram
+from .friction import friction, friction_force
+from .friction_models import lugre_friction, stribeck_friction, stribeck_level
+from .loops import CONTROLLERS, PERIOD, closed_loop, controller_blocks, paper_loop, tracking_error
+from .observer import ndo
+from .pbc import pbc_controller
+from .pid import DERIVATIVE_MODES, TUNED_GAINS, pid_controller
+from .plant import COEFFICIENT_BOUNDS, MASS_BOUND, muscle_plant
+from .reference import REFERENCE_SHAPES, reference
+from .smc import smc_controller
+from .valve import pressure_valve
+
+__all__ = [
+    "COEFFICIENT_BOUNDS",
+    "CONTROLLERS",
+    "DERIVATIVE_MODES",
+    "MASS_BOUND",
+    "PERIOD",
+    "REFERENCE_SHAPES",
+    "TUNED_GAINS",
+    "adrc_controller",
+    "block_edges",
+    "closed_loop",
+    "controller_blocks",
+    "eso_step_response",
+    "friction",
+    "friction_force",
+    "lugre_friction",
+    "muscle_plant",
+    "ndo",
+    "paper_loop",
+    "pbc_controller",
+    "pid_controller",
+    "plot_block_diagram",
+    "pressure_valve",
+    "reference",
+    "smc_controller",
+    "stribeck_friction",
+    "stribeck_level",
+    "tracking_error",
+]

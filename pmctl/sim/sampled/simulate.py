@@ -1,0 +1,218 @@
+"""Sampled-data control: controller and observer run every Ts, the plant in continuous time.
+
+A rig runs its controller on a computer: at each sample t_k = k Ts it reads the
+sensors, computes a new pressure command and holds it until the next sample
+(zero-order hold). :func:`simulate_sampled` does exactly that for any loop:
+
+* the *digital* blocks (by default every controller and observer) are
+  evaluated once per sample from the signals at t_k; their outputs are held
+  over [t_k, t_k+1); their states advance by one forward-Euler step
+  z_{k+1} = z_k + Ts f(z_k, u_k), the usual implementation of a continuous
+  design on a computer;
+* every other block (plant, friction, valve, reference) is integrated in
+  continuous time between samples, tightly enough to be exact for practical
+  purposes (the tests compare with ``control.c2d``).
+
+An optional :func:`position_sensor` turns the plant's contraction into what a
+digital controller reads: quantised, noisy, with the velocity from a filtered
+difference of the samples. python-control cannot interconnect a discrete
+controller with a continuous plant; this is the missing piece.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ...blocks._checks import check_choice
+from ._loop import run_sampled
+from .fast import simulate_sampled_fast
+
+__all__ = ["SAMPLED_ENGINES", "PositionSensor", "position_sensor", "simulate_sampled"]
+
+#: Engines of :func:`simulate_sampled`: only the continuous blocks between samples
+#: (compiled where they can be, or in Python), or the whole-loop evaluation (the
+#: reference the tests compare with).
+SAMPLED_ENGINES = ("fast", "python", "reference")
+
+
+@dataclass
+class PositionSensor:
+    """A position sensor read every sample: quantisation, noise, filtered-difference velocity.
+
+    Parameters
+    ----------
+    resolution : float
+        Quantisation step [m], >= 0 (0: none).
+    noise : float
+        Standard deviation of white position noise [m], >= 0.
+    velocity_tau : float
+        Time constant of the first-order filter on the differenced position [s], >= 0.
+    seed : int
+        Seed of the noise.
+    """
+
+    resolution: float = 1e-5
+    noise: float = 0.0
+    velocity_tau: float = 0.005
+    seed: int = 0
+    _state: dict = field(default_factory=dict, init=False, repr=False)
+
+    def reset(self):
+        """Start a new run: fresh noise stream, no previous sample."""
+        self._state = {"rng": np.random.default_rng(self.seed), "last": None, "v": 0.0}
+
+    def measure(self, x, Ts):
+        """Measured contraction [m] and velocity [m/s] from the true contraction ``x`` [m].
+
+        Parameters
+        ----------
+        x : float
+            True contraction at this sample [m].
+        Ts : float
+            Sample period [s].
+
+        Returns
+        -------
+        tuple of float
+            (x_measured, v_measured).
+        """
+        state = self._state
+        reading = x + (state["rng"].normal(0.0, self.noise) if self.noise else 0.0)
+        if self.resolution:
+            reading = self.resolution * round(reading / self.resolution)
+        last = reading if state["last"] is None else state["last"]
+        raw = (reading - last) / Ts
+        state["v"] += Ts / (self.velocity_tau + Ts) * (raw - state["v"])
+        state["last"] = reading
+        return reading, state["v"]
+
+
+def position_sensor(resolution=1e-5, noise=0.0, velocity_tau=0.005, seed=0):
+    """A sensor for :func:`simulate_sampled`: what the digital blocks read as ``x`` and ``v``.
+
+    Parameters
+    ----------
+    resolution : float, default 1e-5
+        Quantisation step of the position reading [m], >= 0 (10 um, a typical
+        linear encoder or potentiometer with a 16-bit converter).
+    noise : float, default 0.0
+        Standard deviation of white noise on the position [m], >= 0.
+    velocity_tau : float, default 0.005
+        Time constant [s], >= 0, of the first-order filter on the
+        differenced position that gives the velocity:
+        v_k = v_{k-1} + Ts / (tau + Ts) ((x_k - x_{k-1}) / Ts - v_{k-1}).
+    seed : int, default 0
+        Seed of the noise; the same seed gives the same readings.
+
+    Returns
+    -------
+    PositionSensor
+        Pass it as ``sensor=`` to :func:`simulate_sampled`.
+
+    Examples
+    --------
+    >>> from pmctl.sim.sampled import position_sensor
+    >>> sensor = position_sensor(resolution=1e-4)
+    >>> sensor.reset()
+    >>> sensor.measure(0.01234, 0.01)
+    (0.0123, 0.0)
+    """
+    for what, value in (("resolution", resolution), ("noise", noise),
+                        ("velocity_tau", velocity_tau)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"sensor {what} must be a finite number >= 0, got {value!r}")
+    return PositionSensor(float(resolution), float(noise), float(velocity_tau), int(seed))
+
+
+def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None, params=None,
+                     method=None, rtol=1e-10, atol=1e-12, engine="fast"):
+    """Simulate a loop with its controller and observer sampled every ``Ts`` (zero-order hold).
+
+    Parameters
+    ----------
+    sys : control.InterconnectedSystem
+        The loop (for example from :func:`~pmctl.closed_loop`), without
+        external inputs.
+    T : float, default 10.0
+        End time [s].
+    Ts : float, default 0.01
+        Sample period [s] of the digital blocks (the paper's 10 ms interval).
+    digital : list of str or pmctl.codegen.CompiledController, optional
+        Names of the blocks run at the samples; default the blocks with the
+        role controller or observer. A compiled controller
+        (:func:`pmctl.codegen.build`) runs in place of the loop's controller
+        and observer blocks (software in the loop), with either engine.
+    sensor : PositionSensor, optional
+        What the digital blocks read as ``x`` and ``v``; default the true
+        plant signals at the sample.
+    x0 : array, optional
+        Initial state; default :func:`~pmctl.rest_state`.
+    params : mapping, optional
+        Parameter overrides keyed like ``sys.params``.
+    method : str, optional
+        ``solve_ivp`` method for the continuous blocks between samples, with
+        the engines ``"python"`` and ``"reference"`` (and ``"fast"``, which
+        then runs as ``"python"``); default LSODA.
+    rtol, atol : float, default 1e-10, 1e-12
+        Tolerances between samples.
+    engine : {"fast", "python", "reference"}, default "fast"
+        ``"fast"`` integrates only the continuous blocks between samples, as
+        compiled C with DOP853 (:func:`pmctl.codegen.compile_continuous`) when all of
+        them have a compiled form (plant, friction, valve) and a C compiler is
+        found, else as ``"python"``. ``"python"`` evaluates the same blocks in
+        Python and runs LSODA in one compiled call per interval;
+        ``"reference"`` evaluates the whole loop and steps ``solve_ivp`` from
+        Python. ``"python"`` gives the reference's samples to the last bit,
+        the compiled part within 1e-9 m of them on the paper's loops
+        (:func:`pmctl.sim.sampled.fast.simulate_sampled_fast`).
+
+    Returns
+    -------
+    control.TimeResponseData
+        Outputs and states at the samples t_k = k Ts; the outputs of a
+        digital block at t_k are the values it holds over [t_k, t_k+1).
+
+    Raises
+    ------
+    pmctl.sim.simulate.SimulationError
+        The integration between two samples failed or went non-finite.
+
+    Examples
+    --------
+    >>> from pmctl import closed_loop, metrics
+    >>> from pmctl.sim.sampled import simulate_sampled
+    >>> resp = simulate_sampled(closed_loop("pbcndo"), T=1.0, Ts=0.01)
+    >>> resp.time.size
+    101
+    """
+    engine = check_choice("engine", engine, SAMPLED_ENGINES)
+    if engine != "reference":
+        return simulate_sampled_fast(sys, T, Ts=Ts, digital=digital, sensor=sensor, x0=x0,
+                                     params=params, method=method, rtol=rtol, atol=atol,
+                                     compiled=False if engine == "python" else None)
+    return run_sampled(sys, T, Ts, digital, sensor, x0, params,
+                       lambda loop, steps: _reference_interval(loop, steps, method or "LSODA",
+                                                               rtol, atol))
+
+
+def _reference_interval(loop, digital_steps, method, rtol, atol):
+    """The reference's integrator of an interval: the whole loop, the digital states masked."""
+    u_ext = np.zeros(loop.sys.ninputs)
+    analog_states = np.ones(loop.nstates, bool)
+    for step in digital_steps:
+        analog_states[step.states] = False
+
+    def interval(t0, t1, x, held):
+        def rhs(tt, xx):
+            dx = loop.rhs_held(tt, xx, u_ext, held)
+            dx[~analog_states] = 0.0
+            return dx
+
+        soln = solve_ivp(rhs, (t0, t1), x, method=method, rtol=rtol, atol=atol)
+        return soln.y[:, -1], soln.success, soln.message
+
+    return interval

@@ -1,0 +1,55 @@
+"""Studies over many runs: Monte Carlo and sweeps, tuning, scoring, the fair comparison.
+
+- :mod:`~pmctl.studies.montecarlo`: :func:`monte_carlo` over drawn plants and
+  :func:`sweep` over a grid of settings;
+- :mod:`~pmctl.studies.tuning`: :func:`tune` and :func:`tune_pid`, gains from
+  an objective over a set of plants;
+- :mod:`~pmctl.studies.scoring` and :mod:`~pmctl.studies.evaluation`: the
+  objective, its constraints and rigs, and the runs that evaluate it;
+- :mod:`pmctl.studies.comparison`: six designs tuned by one procedure and
+  scored on fresh plants.
+
+Studies run the simulators of :mod:`pmctl.sim`; the paper's figures
+(:mod:`pmctl.paper`) draw their results.
+"""
+
+from .evaluation import (
+    X_OP,
+    PlantScores,
+    evaluate,
+    loop_poles,
+    rig_loop,
+    run_plants,
+    run_sampled_members,
+)
+from .montecarlo import draw_plants, monte_carlo, plot_rms_distribution, run_members, sweep
+from .scoring import IDEAL_RIG, REALISTIC_RIG, Constraints, Objective, PlantSet, Rig
+from .tuning import HAND_TUNED_PID, TUNED_PID, PIDTuning, TuningResult, pid_poles, tune, tune_pid
+
+__all__ = [
+    "HAND_TUNED_PID",
+    "IDEAL_RIG",
+    "REALISTIC_RIG",
+    "TUNED_PID",
+    "X_OP",
+    "Constraints",
+    "Objective",
+    "PIDTuning",
+    "PlantScores",
+    "PlantSet",
+    "Rig",
+    "TuningResult",
+    "draw_plants",
+    "evaluate",
+    "loop_poles",
+    "monte_carlo",
+    "pid_poles",
+    "plot_rms_distribution",
+    "rig_loop",
+    "run_members",
+    "run_plants",
+    "run_sampled_members",
+    "sweep",
+    "tune",
+    "tune_pid",
+]

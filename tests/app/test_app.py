@@ -1,0 +1,415 @@
+"""The tuner's logic without a browser: settings, sliders, runs, the runner, the export."""
+
+import contextlib
+import io
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+import pmctl
+from pmctl.app import (
+    Runner,
+    TunerRun,
+    TunerSettings,
+    build_loop,
+    gain_sliders,
+    make_page,
+    python_snippet,
+    run_settings,
+    slider_range,
+)
+from pmctl.app.runs import format_metric
+from pmctl.blocks import loops
+from pmctl.blocks._block import Bound
+from pmctl.blocks.loops import paper_loop
+from pmctl.sim.sampled import position_sensor, simulate_sampled
+
+# --- sliders ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("bound", "default", "expected"), [
+    (Bound("gain", "N s/m", lower=0.0), 50.0, (0.5, 5000.0, True)),        # default / 100 .. x 100
+    (Bound("gain", "N/m", lower=10.0), 50.0, (10.0, 5000.0, True)),         # clipped below
+    (Bound("gain", "", lower=0.0, upper=1000.0), 50.0, (0.0, 1000.0, False)),  # bound's range
+    (Bound("gain", "", lower=1.0, upper=1e4), 50.0, (1.0, 1e4, True)),      # four decades
+    (Bound("gain", "", lower=1.0, upper=50.0), 5.0, (1.0, 50.0, False)),    # under two decades
+    (Bound("gain", "", upper=200.0), 50.0, (0.5, 200.0, True)),             # clipped above
+    (Bound("gain", "s", lower=0.0), 0.0, (0.0, 1.0, False)),                # no scale: one unit
+])
+def test_slider_range(bound, default, expected):
+    assert slider_range(bound, default) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("controller", loops.CONTROLLERS)
+def test_sliders_are_the_gains_each_block_declares(controller):
+    blocks = [b for b in loops.controller_blocks(controller, "C", M=3.0) if b is not None]
+    expected = [(b.pmctl_block.key(g), b.pmctl_block.bounds[g].unit, b.params[b.pmctl_block.key(g)])
+                for b in blocks for g in b.pmctl_block.gains]
+    sliders = gain_sliders(controller, "C", M=3.0)
+    assert [(s.key, s.unit, s.value) for s in sliders] == expected
+    for s in sliders:
+        assert s.start <= s.value <= s.end
+        assert s.log == (s.start > 0 and s.end / s.start >= 100)
+        assert s.label.startswith(s.key.rpartition(".")[2])
+
+
+def test_pbc_gain_slider_values():
+    eta = gain_sliders("pbc")[0]
+    assert (eta.key, eta.unit, eta.value, eta.start, eta.end, eta.log) == (
+        "pbc.eta_gain", "N s/m", 50.0, 0.5, 5000.0, True)
+    assert eta.label == "eta_gain [N s/m]"
+
+
+@pytest.fixture
+def extra_controller(monkeypatch):
+    """A controller registered as another branch would: a slow PID with an upper-bounded gain."""
+    def build(coeffs, M, g):
+        block = pmctl.pid_controller(kp=2e6, ki=0.0, kd=0.0, coeffs=coeffs, M=M, g=g)
+        return block, None
+    monkeypatch.setitem(loops._BUILDERS, "slowpid", build)
+    monkeypatch.setattr(loops, "CONTROLLERS", (*loops.CONTROLLERS, "slowpid"))
+    return "slowpid"
+
+
+def test_a_controller_added_to_the_registry_gets_sliders_and_runs(extra_controller):
+    sliders = gain_sliders(extra_controller)
+    assert [s.key for s in sliders] == ["pid.kp", "pid.ki", "pid.kd"]
+    assert sliders[0].value == 2e6
+    run = run_settings(TunerSettings(controller=extra_controller, T=1.0,
+                                     gains={"pid.kp": 4e6}))
+    assert run.ok, run.error
+    by_hand = pmctl.simulate(pmctl.closed_loop(
+        pmctl.pid_controller(kp=4e6, ki=0.0, kd=0.0), plant=pmctl.muscle_plant("C2"),
+        disturbance=pmctl.friction(10.0)), T=1.0)
+    assert run.metrics["rms_error"] == pmctl.metrics(by_hand)["rms_error"]
+
+
+# --- runs ---------------------------------------------------------------------------
+
+
+def test_run_equals_the_papers_loop_simulated_by_hand():
+    run = run_settings(TunerSettings(controller="pbcndo", plant="C2", mass=3.0,
+                                     gains={"pbc.eta_gain": 500.0}))
+    assert run.ok, run.error
+    expected = pmctl.metrics(pmctl.simulate(paper_loop("pbcndo", "C2", eta_gain=500.0)))
+    assert run.metrics == pytest.approx(expected, rel=1e-12)
+    assert format_metric("rms_error", run.metrics["rms_error"]) == \
+        f"{1e3 * expected['rms_error']:.4g}"
+    assert run.pressure_limits == (0.0, 600e3)
+    assert run.band == (150e3, 420e3)
+
+
+def test_sampled_run_equals_simulate_sampled_by_hand():
+    settings = TunerSettings(controller="pid", Ts=0.01, sensor_resolution=1e-5,
+                             sensor_noise=3e-5, T=1.0)
+    run = run_settings(settings)
+    assert run.ok, run.error
+    loop = pmctl.closed_loop(pmctl.pid_controller(), plant=pmctl.muscle_plant("C2"),
+                             disturbance=pmctl.friction(10.0))
+    resp = simulate_sampled(loop, T=1.0, Ts=0.01, sensor=position_sensor(1e-5, 3e-5),
+                            rtol=1e-8, atol=1e-10)
+    assert run.metrics == pytest.approx(pmctl.metrics(resp), rel=1e-12)
+    assert run.resp.time.size == 101
+
+
+def test_loop_has_the_chosen_parts():
+    loop = build_loop(TunerSettings(controller="pbc", friction="lugre", valve_tau=0.02,
+                                    offset=0.03, amplitude=0.01, mass=4.0))
+    assert sorted(loop.state_labels) == ["friction_z", "plant_v", "plant_x", "valve_P"]
+    assert loop.params["valve.tau"] == 0.02
+    assert loop.params["friction.static"] == 15.0
+    assert loop.params["reference.offset"] == 0.03
+    assert loop.params["plant.M"] == loop.params["pbc.M"] == 4.0
+    assert "d_hat" not in loop.output_labels
+
+
+@pytest.mark.parametrize(("settings", "words"), [
+    (TunerSettings(offset=0.1), "H1"),                   # muscle beyond the law's range
+    (TunerSettings(friction="lugre", coulomb=0.0), "coulomb"),
+    (TunerSettings(mass=-1.0), "M"),
+    (TunerSettings(gains={"pbc.eta_gain": -5.0}), "eta_gain"),
+    (TunerSettings(gains={"pid.kp": 1.0}), "unknown parameter 'pid.kp'"),
+    (TunerSettings(plant="/no/such/file.json"), "no such file"),
+])
+def test_a_failed_run_is_a_message(settings, words):
+    run = run_settings(settings)
+    assert not run.ok
+    assert run.resp is None
+    assert words in run.error
+
+
+@pytest.mark.parametrize(("changes", "words"), [
+    ({"controller": "lqr"}, "controller must be one of"),
+    ({"friction": "dahl"}, "friction model must be one of"),
+    ({"T": 0.0}, "T must be a finite number > 0 s"),
+    ({"Ts": -0.01}, "Ts must be a finite number >= 0 s"),
+    ({"sensor_noise": 1e-5}, "needs a sample period"),
+])
+def test_bad_settings_name_the_quantity(changes, words):
+    with pytest.raises(ValueError, match=words):
+        TunerSettings(**changes).check()
+
+
+# --- export -------------------------------------------------------------------------
+
+
+def _exec_snippet(settings):
+    namespace, out = {}, io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(python_snippet(settings), namespace)
+    return namespace, out.getvalue()
+
+
+@pytest.fixture
+def muscle_file(tmp_path):
+    return str(pmctl.save_coefficients("C1", tmp_path / "muscle.json",
+                                       pressure_range=(160e3, 400e3)))
+
+
+@pytest.mark.parametrize("case", ["default", "valve_stribeck", "lugre_pid", "file", "sampled"])
+def test_exported_snippet_reproduces_the_run(case, muscle_file):
+    settings = {
+        "default": TunerSettings(T=2.0),
+        "valve_stribeck": TunerSettings(controller="pbc", valve_tau=0.03, friction="stribeck",
+                                        coulomb=5.0, viscous=20.0, T=2.0,
+                                        gains={"pbc.eta_gain": 321.0, "pbc.slope": 2.5}),
+        "lugre_pid": TunerSettings(controller="pid", friction="lugre", mass=2.0, T=2.0,
+                                   gains={"pid.kp": 2.5e7}),
+        "file": TunerSettings(plant=muscle_file, model=muscle_file, T=2.0),
+        "sampled": TunerSettings(Ts=0.005, sensor_noise=1e-5, T=0.5),
+    }[case]
+    run = run_settings(settings)
+    assert run.ok, run.error
+    namespace, printed = _exec_snippet(settings)
+    assert pmctl.metrics(namespace["resp"]) == run.metrics      # the same numbers, exactly
+    assert printed == f"RMS error {run.metrics['rms_error']:.6g} m\n"
+    assert namespace["params"] == settings.gains
+    if case == "file":
+        assert run.band == (160e3, 400e3)
+        assert "pmctl.load_coefficients(" in python_snippet(settings)
+
+
+def test_json_round_trip(muscle_file):
+    settings = TunerSettings(controller="pbc", plant=muscle_file, valve_tau=0.01, Ts=0.002,
+                             sensor_noise=2e-5, gains={"pbc.eta_gain": 123.0})
+    text = settings.to_json()
+    assert json.loads(text)["settings"]["gains"] == {"pbc.eta_gain": 123.0}
+    assert TunerSettings.from_json(text) == settings
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ("{", "not valid JSON"),
+    ('{"format": "pmctl.coefficients", "version": 1}', "expected format 'pmctl.tuner'"),
+    ('{"format": "pmctl.tuner", "version": 1, "settings": {"gain": 1}}', "unknown setting"),
+])
+def test_bad_json(text, words):
+    with pytest.raises(ValueError, match=words):
+        TunerSettings.from_json(text)
+
+
+# --- runner -------------------------------------------------------------------------
+
+
+def test_runner_runs_the_first_and_the_latest_of_a_burst():
+    ran, delivered = [], []
+    started, release = threading.Event(), threading.Event()
+
+    def fake(settings):
+        ran.append(settings.mass)
+        started.set()
+        release.wait(30)
+        return TunerRun(settings)
+
+    runner = Runner(delivered.append, debounce=2.0, run=fake)
+    runner.request(TunerSettings(mass=1.0))      # after a pause: runs at once, not in 2 s
+    assert started.wait(1.5)
+    for mass in (2.0, 3.0, 4.0):                # the rest of the burst: only the last runs
+        runner.request(TunerSettings(mass=mass))
+    release.set()
+    assert runner.wait(timeout=30)
+    assert ran == [1.0, 4.0]
+    assert [r.number for r in delivered] == [1, 4]
+    runner.close()
+
+
+def test_a_burst_waits_for_a_pause():
+    ran = []
+
+    def fake(settings):
+        ran.append((settings.mass, time.monotonic()))
+        return TunerRun(settings)
+
+    runner = Runner(lambda run: None, debounce=0.5, run=fake)
+    runner.request(TunerSettings(mass=1.0))
+    assert runner.wait(timeout=30)
+    first = time.monotonic()
+    runner.request(TunerSettings(mass=2.0))      # within 0.5 s of the first: a burst
+    asked = time.monotonic()
+    assert runner.wait(timeout=30)
+    if asked - first < 0.4:                       # (a slow machine may end the burst)
+        assert ran[1][1] - asked >= 0.45
+    assert [m for m, _ in ran] == [1.0, 2.0]
+    runner.close()
+
+
+def test_requests_during_a_run_collapse_into_one():
+    started, release, ran = threading.Event(), threading.Event(), []
+
+    def slow(settings):
+        ran.append(settings.mass)
+        started.set()
+        release.wait(30)
+        return TunerRun(settings)
+
+    delivered = []
+    runner = Runner(delivered.append, debounce=0.0, run=slow)
+    runner.request(TunerSettings(mass=1.0))
+    assert started.wait(30)
+    for mass in (2.0, 3.0, 5.0):        # while the first run goes on
+        runner.request(TunerSettings(mass=mass))
+    assert not runner.idle
+    release.set()
+    assert runner.wait(timeout=30)
+    assert ran == [1.0, 5.0]
+    assert [r.number for r in delivered] == [1, 4]
+    runner.close()
+
+
+def test_runner_survives_a_crashing_run_and_a_crashing_page():
+    def crash(settings):
+        raise RuntimeError("boom")
+
+    delivered = []
+    runner = Runner(delivered.append, debounce=0.0, run=crash)
+    runner.request(TunerSettings())
+    assert runner.wait(timeout=30)
+    assert delivered[0].error == "unexpected RuntimeError: boom"
+
+    def bad_page(run):
+        raise KeyError("page")
+
+    runner = Runner(bad_page, debounce=0.0, run=TunerRun)
+    with contextlib.redirect_stderr(io.StringIO()):
+        runner.request(TunerSettings())
+        assert runner.wait(timeout=30)
+        runner.request(TunerSettings())
+        assert runner.wait(timeout=30)
+    assert runner.done == 2
+    runner.close()
+
+
+def test_debounce_must_be_a_time():
+    with pytest.raises(ValueError, match="debounce must be a finite number >= 0 s"):
+        Runner(print, debounce=-1.0)
+
+
+# --- the page without a browser -----------------------------------------------------
+
+
+def _settled(page, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if page.runner.idle and page.runner.done == page.runner.latest:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_page_shows_the_run_of_its_controls(extra_controller):
+    TunerPage = pytest.importorskip("pmctl.app.page").TunerPage
+
+    page = TunerPage(TunerSettings(T=2.0), debounce=0.0)
+    assert _settled(page)
+    assert "slowpid" in page.w["controller"].options
+    expected = run_settings(TunerSettings(T=2.0, gains=page.gains))
+    assert page.last_good.metrics == expected.metrics
+    assert f"<td class='current' style='text-align:right'>" \
+           f"{format_metric('rms_error', expected.metrics['rms_error'])}</td>" in \
+           page.table.object
+
+    page._pin()
+    page.w["controller"].value = "slowpid"          # new gain sliders, a new run
+    assert _settled(page)
+    assert list(page.gains) == ["pid.kp", "pid.ki", "pid.kd"]
+    assert page.last_good.settings.controller == "slowpid"
+    assert page.baseline.settings.controller == "pbcndo"
+
+    good = page.last_good
+    page.w["offset"].value = 100.0                  # x_ref(0) = 85 mm: H1 < 0
+    assert _settled(page)
+    assert page.last_good is good
+    assert "H1" in page.error.object
+    assert "data-state='failed'" in page.status.object
+    page.runner.close()
+
+
+def test_a_coefficient_file_is_offered_and_chosen(muscle_file):
+    pytest.importorskip("panel")
+    page = make_page(TunerSettings(T=1.0), coeffs=muscle_file)
+    assert _settled(page)
+    assert page.w["plant"].options["file muscle.json"] == muscle_file
+    assert page.w["plant"].value == page.w["model"].value == muscle_file
+    assert page.last_good.band == (160e3, 400e3)
+    assert page.last_good.metrics == run_settings(TunerSettings(
+        T=1.0, plant=muscle_file, model=muscle_file, gains=page.gains)).metrics
+    page.runner.close()
+
+
+def test_cli_rejects_a_missing_coefficient_file(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "pmctl", "app", "--coeffs",
+                             str(tmp_path / "none.json")], capture_output=True, text=True,
+                            timeout=120, check=False)
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1
+    assert "none.json" in result.stderr
+    assert result.stdout == ""
+
+
+def test_cli_rejects_a_bad_port():
+    pytest.importorskip("panel")
+    result = subprocess.run([sys.executable, "-m", "pmctl", "app", "--port", "70000"],
+                            capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 2
+    assert result.stderr == "pmctl: error: port must be an integer from 1 to 65535, " \
+                            "got 70000\n"
+
+
+def test_cli_reports_a_port_in_use():
+    pytest.importorskip("panel")
+    with socket.socket() as taken:
+        taken.bind(("localhost", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = subprocess.run([sys.executable, "-m", "pmctl", "app", "--port", str(port)],
+                                capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 2
+    assert result.stderr.startswith("pmctl: error: ")
+    assert result.stderr.count("\n") == 1
+    assert "the tuner is at" not in result.stdout
+
+
+@pytest.mark.slow
+def test_tuner_displays_inline_in_a_notebook():
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("panel")
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [
+        nbformat.v4.new_code_cell("from pmctl.app import TunerSettings, tuner\n"
+                                  "view = tuner(TunerSettings(T=1.0))\nview"),
+        nbformat.v4.new_code_cell("import asyncio\nassert view.runner.wait(120)\n"
+                                  "await asyncio.sleep(0.5)   # the kernel's loop draws it\n"
+                                  "print(view.last_good.metrics['rms_error'])"),
+    ]
+    nbclient.NotebookClient(nb, timeout=300, kernel_name="python3").execute()
+    outputs = nb.cells[0].outputs
+    kinds = {key for out in outputs for key in out.get("data", {})}
+    assert "application/vnd.holoviews_exec.v0+json" in kinds
+    rms = float(nb.cells[1].outputs[0]["text"])
+    expected = run_settings(TunerSettings(T=1.0)).metrics["rms_error"]
+    assert rms == pytest.approx(expected, rel=1e-12)

@@ -1,0 +1,259 @@
+"""The tuner in a real browser: ``pmctl app`` served on a free port, driven by Playwright.
+
+Playwright drives the system's headless Chromium (Debian's package ``chromium``; no
+browser download, no network). Under ``CI=true`` these tests run and never skip: a
+missing Chromium or Playwright is an error there. Elsewhere they skip, saying what is
+missing. The screenshots (``tuner.png``, the first screen, which the docs show, and
+``tuner-full-page.png``) go to ``$PMCTL_ARTIFACTS`` (default ``artifacts/`` in the
+repository), which CI keeps.
+"""
+
+import contextlib
+import io
+import json
+import os
+import queue
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+import pmctl
+from pmctl.app import TunerSettings, run_settings
+from pmctl.blocks.loops import paper_loop
+
+IN_CI = os.environ.get("CI", "").lower() == "true"
+CHROMIUM = os.environ.get("PMCTL_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+ROOT = Path(__file__).resolve().parents[2]
+ARTIFACTS = Path(os.environ.get("PMCTL_ARTIFACTS", ROOT / "artifacts"))
+
+
+def _missing():
+    missing = []
+    for module, install in (("playwright", "pip install playwright"),
+                            ("panel", 'pip install ".[app]"')):
+        try:
+            __import__(module)
+        except ImportError:
+            missing.append(f"{module} is not installed ({install})")
+    if not Path(CHROMIUM).is_file():
+        missing.append(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
+    return missing
+
+
+MISSING = [] if IN_CI else _missing()
+pytestmark = pytest.mark.skipif(bool(MISSING), reason="browser tests: " + "; ".join(MISSING))
+
+
+def _free_port():
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server():
+    """``pmctl app`` on a free port: its address, while it runs; stopped afterwards."""
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "pmctl", "app", "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = queue.Queue()
+    reader = threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout],
+                              daemon=True)
+    reader.start()
+    url = f"http://localhost:{port}/"
+    try:
+        first = lines.get(timeout=60)
+        assert f"the tuner is at {url}" in first, first
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with urllib.request.urlopen(url, timeout=5) as response:
+                    assert response.status == 200
+                    break
+            except OSError:
+                assert time.monotonic() < deadline, "pmctl app never answered"
+                assert proc.poll() is None, "pmctl app stopped"
+                time.sleep(0.1)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        reader.join(timeout=20)
+        proc.stdout.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright  # noqa: PLC0415 - may be missing: skip
+
+
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield chromium
+        chromium.close()
+
+
+@pytest.fixture
+def page(server, browser):
+    """A new browser session on the tuner, once its first run is on the page."""
+    context = browser.new_context(viewport={"width": 1400, "height": 1050})
+    tab = context.new_page()
+    tab.goto(server)
+    _settled(tab, after=0)
+    yield tab
+    context.close()
+
+
+def _status(tab):
+    status = tab.locator("#pmctl-status")
+    return (status.get_attribute("data-state"), int(status.get_attribute("data-request")),
+            int(status.get_attribute("data-shown")))
+
+
+def _settled(tab, after, timeout=90.0):
+    """Wait until a request newer than ``after`` was answered and no other came for 0.5 s."""
+    deadline = time.monotonic() + timeout
+    last, since = None, time.monotonic()
+    while time.monotonic() < deadline:
+        try:
+            state, request, shown = _status(tab)
+        except (TypeError, ValueError):      # not on the page yet
+            state, request, shown = None, 0, 0
+        answered = request > after and (state == "failed" or (state == "done"
+                                                             and shown == request))
+        if (state, request) != last:
+            last, since = (state, request), time.monotonic()
+        elif answered and time.monotonic() - since > 0.5:
+            return state
+        tab.wait_for_timeout(50)
+    raise AssertionError(f"the page did not settle: last status {last}")
+
+
+def _slider(tab, title):
+    return tab.locator(".bk-input-group", has=tab.locator(".bk-slider-title",
+                                                          has_text=title))
+
+
+def _drag(tab, title, fraction):
+    """Drag the handle of the slider titled ``title`` to ``fraction`` of its track."""
+    group = _slider(tab, title)
+    track = group.locator(".noUi-base").bounding_box()
+    handle = group.locator(".noUi-handle").bounding_box()
+    tab.mouse.move(handle["x"] + handle["width"] / 2, handle["y"] + handle["height"] / 2)
+    tab.mouse.down()
+    tab.mouse.move(track["x"] + fraction * track["width"],
+                   handle["y"] + handle["height"] / 2, steps=8)
+    tab.mouse.up()
+
+
+def _shown_value(tab, title):
+    return float(_slider(tab, title).locator(".bk-slider-value").inner_text())
+
+
+def _rms_shown(tab):
+    return tab.locator("#pmctl-metrics tr[data-key='rms_error'] td.current").inner_text()
+
+
+def _mm(rms):
+    return f"{1e3 * rms:.4g}"
+
+
+def _plotted_error(tab):
+    return tab.evaluate("() => Array.from(Bokeh.documents[0]"
+                        ".get_model_by_name('pmctl-current').data.e)")
+
+
+def test_page_loads_and_the_eta_slider_changes_plot_and_rms(page):
+    default = pmctl.metrics(pmctl.simulate(paper_loop("pbcndo", "C2")))["rms_error"]
+    assert _rms_shown(page) == _mm(default)
+    error_plot = page.locator(".bk-Figure").nth(1)
+    before = error_plot.screenshot()
+    request = _status(page)[1]
+
+    _drag(page, "eta_gain", 0.75)            # log scale 0.5 ... 5000: about 500
+    assert _settled(page, after=request) == "done"
+    eta = _shown_value(page, "eta_gain")
+    assert 300 < eta < 800
+    gains = json.loads(page.locator("#pmctl-json").inner_text())["settings"]["gains"]
+    assert gains["pbc.eta_gain"] == eta      # the slider shows the gain applied
+
+    resp = pmctl.simulate(paper_loop("pbcndo", "C2", eta_gain=eta))
+    assert _rms_shown(page) == _mm(pmctl.metrics(resp)["rms_error"])
+    assert _rms_shown(page) != _mm(default)
+    assert _plotted_error(page) == pytest.approx(1e3 * pmctl.signal(resp, "e"), abs=1e-9)
+    assert error_plot.screenshot() != before
+
+
+def test_an_undefined_law_shows_its_message_and_the_page_stays_usable(page):
+    error_plot = page.locator(".bk-Figure").nth(1)
+    good_rms, good_plot = _rms_shown(page), _plotted_error(page)
+    request = _status(page)[1]
+    _slider(page, "reference offset").locator(".noUi-handle").press("End")   # 100 mm
+    assert _settled(page, after=request) == "failed"
+    message = page.locator("#pmctl-error").inner_text()
+    assert "H1 = F1 - B1 v - K1 x" in message
+    assert "the plots show run 1" in message
+    assert _rms_shown(page) == good_rms            # the last good run stays
+    assert _plotted_error(page) == good_plot
+    assert error_plot.is_visible()
+
+    request = _status(page)[1]
+    _slider(page, "reference offset").locator(".noUi-handle").press("PageDown")   # 97.5 mm
+    assert _settled(page, after=request) == "done"
+    assert _shown_value(page, "reference offset") == 97.5
+    assert page.locator("#pmctl-error").count() == 0
+    expected = run_settings(TunerSettings(offset=0.0975))
+    assert expected.ok
+    assert _rms_shown(page) == _mm(expected.metrics["rms_error"])
+
+
+def test_the_exported_snippet_reproduces_the_shown_rms(page):
+    request = _status(page)[1]
+    _drag(page, "mass M", 0.5)               # 0.5 ... 10 kg
+    _drag(page, "c2 [N s/m]", 0.3)
+    assert _settled(page, after=request) == "done"
+    mass = _shown_value(page, "mass M")
+    assert mass != 3.0
+    code = page.locator("#pmctl-snippet").inner_text()
+    assert f"M={mass!r}" in code
+    namespace, out = {}, io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(code, namespace)
+    assert _rms_shown(page) == _mm(pmctl.metrics(namespace["resp"])["rms_error"])
+    settings = TunerSettings.from_json(page.locator("#pmctl-json").inner_text())
+    assert settings.mass == mass
+    assert namespace["params"] == settings.gains
+
+
+def test_baseline_and_screenshot(page):
+    page.get_by_role("button", name="pin as baseline").click()
+    base = page.locator("#pmctl-metrics tr[data-key='rms_error'] td.baseline")
+    base.filter(has_text=_rms_shown(page)).wait_for(timeout=30000)
+    request = _status(page)[1]
+    _drag(page, "eta_gain", 0.75)
+    assert _settled(page, after=request) == "done"
+    assert base.inner_text() != _rms_shown(page)
+    baseline = page.evaluate("() => Bokeh.documents[0].get_model_by_name('pmctl-baseline')"
+                             ".data.e.length")
+    assert baseline == 1001
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    for name, full in (("tuner.png", False), ("tuner-full-page.png", True)):
+        path = ARTIFACTS / name
+        path.unlink(missing_ok=True)
+        page.screenshot(path=str(path), full_page=full)
+        data = path.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        assert len(data) > 50_000

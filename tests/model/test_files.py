@@ -1,0 +1,90 @@
+import json
+
+import pytest
+
+from pmctl import (
+    COEFFICIENT_UNITS,
+    TABLE1,
+    CoefficientSet,
+    closed_loop,
+    load_coefficients,
+    metrics,
+    muscle_plant,
+    ndo,
+    pbc_controller,
+    save_coefficients,
+    simulate,
+)
+from pmctl.model.files import coefficients_argument, file_sha256
+
+ONE_LINE = {"F0": -900.0, "F1": 6e-3, "Km0": 2e4, "Km1": 2e-2, "Kn0": 2e4, "Kn1": 2e-2,
+            "B0i": 400.0, "B1i": 0.0, "B0d": 250.0, "B1d": 0.0}
+
+
+def test_round_trip_keeps_values_units_range_and_provenance(tmp_path):
+    path = tmp_path / "muscle.json"
+    save_coefficients(ONE_LINE, path, pressure_range=(50e3, 600e3),
+                      provenance={"sources": [{"path": "static.csv", "sha256": "ab"}]})
+    document = json.loads(path.read_text())
+    assert {k: e["unit"] for k, e in document["coefficients"].items()} == dict(COEFFICIENT_UNITS)
+    assert document["spring_breakpoint_Pa"] is None            # one line: no breakpoint
+    loaded = load_coefficients(path)
+    assert dict(loaded) == ONE_LINE                             # JSON floats round-trip exactly
+    assert loaded.pressure_range == (50e3, 600e3)
+    assert loaded.provenance["sources"][0]["path"] == "static.csv"
+    assert loaded.provenance["sha256"] == file_sha256(path)
+    assert "created" in loaded.provenance
+
+
+def test_loaded_set_is_accepted_by_every_block(tmp_path):
+    path = save_coefficients("C2", tmp_path / "c2.json")
+    c2 = load_coefficients(path)
+    from_file = closed_loop(pbc_controller(c2), plant=muscle_plant(c2), observer=ndo(c2))
+    preset = closed_loop(pbc_controller("C2"), plant=muscle_plant("C2"), observer=ndo("C2"))
+    assert simulate(from_file, T=0.5).outputs.tolist() == simulate(preset, T=0.5).outputs.tolist()
+    assert coefficients_argument("C1") == "C1"
+    assert dict(coefficients_argument(str(path))) == dict(TABLE1["C2"])
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    ("{not json", r"not valid JSON \(line 1"),
+    (json.dumps({"format": "other", "version": 1}), "not a pmctl coefficient file"),
+    (json.dumps({"format": "pmctl.coefficients", "version": 1,
+                 "coefficients": {"F0": {"value": 1.0, "unit": "N"}}}),
+     "coefficient F1 is missing"),
+])
+def test_bad_files_name_the_problem(tmp_path, content, message):
+    path = tmp_path / "bad.json"
+    path.write_text(content)
+    with pytest.raises(ValueError, match=message):
+        load_coefficients(path)
+
+
+def test_wrong_unit_and_bad_values_are_rejected(tmp_path):
+    path = save_coefficients("C", tmp_path / "c.json")
+    document = json.loads(path.read_text())
+    document["coefficients"]["F1"]["unit"] = "N/kPa"
+    path.write_text(json.dumps(document))
+    with pytest.raises(ValueError, match=r"F1 must be in N/Pa, got 'N/kPa'"):
+        load_coefficients(path)
+    with pytest.raises(ValueError, match="pressure_range must be two finite pressures"):
+        CoefficientSet("C", pressure_range=(3e5, 1e5))
+    with pytest.raises(ValueError, match="no such file"):
+        coefficients_argument(str(tmp_path / "missing.json"))
+
+
+def test_pressure_warnings_use_the_band_the_coefficients_were_identified_over():
+    table1 = simulate(closed_loop("pbcndo"), T=2.0)
+    assert table1.pressure_range == (150e3, 420e3)
+    narrow = CoefficientSet("C", pressure_range=(250e3, 300e3))      # the same muscle
+    loop = closed_loop(pbc_controller(narrow), plant=muscle_plant(narrow), observer=ndo(narrow))
+    resp = simulate(loop, T=2.0)
+    assert resp.pressure_range == (250e3, 300e3)
+    assert any("outside the 250-300 kPa band" in w for w in resp.warnings)
+    assert metrics(resp)["time_outside_model_range"] > 0.0
+    unknown = simulate(closed_loop(pbc_controller(ONE_LINE, M=20.0, P_max=1e6),
+                                   plant=muscle_plant(ONE_LINE, M=20.0),
+                                   observer=ndo(ONE_LINE, M=20.0)), T=1.0)
+    assert unknown.pressure_range is None
+    assert not any("band" in w for w in unknown.warnings)
+    assert metrics(unknown)["time_outside_model_range"] == 0.0
