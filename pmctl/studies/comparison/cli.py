@@ -22,9 +22,9 @@ def register(commands):
     parser = commands.add_parser(
         "tune", help="tune a controller by the comparison's procedure and store its gains",
         description="Tune one design of the fair comparison (pmctl.studies.comparison) on the "
-        "ideal or the realistic rig by the one procedure of pmctl.studies.tuning.tune, and add the result, "
-        "with the command that regenerates it, to a JSON gains file. The defaults are the "
-        "study's settings.")
+        "ideal or the realistic rig by the one procedure of pmctl.studies.tuning.tune, and add "
+        "the result, with the command that regenerates it, to a JSON gains file. The defaults "
+        "are the study's settings.")
     parser.add_argument("--controller", required=True, choices=tuple(DESIGNS),
                         help="the design: a controller and its search space (pbcndo: the "
                         "paper's law; pbcndo-generalised: slope and stiffness free too)")
