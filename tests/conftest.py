@@ -94,3 +94,55 @@ def pytest_terminal_summary(terminalreporter):
         profile = "ci" if IN_CI else "default"
         terminalreporter.write_line(
             f"hypothesis examples run: {HYPOTHESIS_EXAMPLES['run']} (profile {profile})")
+
+
+# --- spreading the work over the workers -------------------------------------------------
+# pyproject runs the suite with pytest-xdist's --dist loadscope: a module's tests stay on one
+# worker, so its module-scoped fixtures are computed once. Modules whose tests share nothing
+# are split into one unit per test instead, so that their long tests run side by side (the
+# notebooks alone take about 3 minutes on one core).
+SPREAD = ("tests/test_notebooks.py",)
+
+#: Units that take longest (pytest --durations), started first so that no worker is left
+#: with a long one at the end; the rest follow in collection order (--no-loadscope-reorder).
+LONGEST_FIRST = (
+    "tests/identify/test_identify_dynamic.py",
+    "tests/identify/test_identify_pressure_noise.py",
+    "tests/test_notebooks.py::test_notebook_executes[10_identification]",
+    "tests/sim/test_sampled_fast.py",
+    "tests/sim/test_properties.py",
+    "tests/sim/test_reliability.py",
+    "tests/paper/test_figures.py",
+    "tests/app/test_app_browser.py",
+    "tests/identify/test_identify_cli.py",
+    "tests/test_notebooks.py::test_notebook_executes[09_realism]",
+    "tests/test_notebooks.py::test_notebook_executes[08_monte_carlo]",
+)
+
+
+def _unit(nodeid):
+    """The scheduling unit of a test: its module, or the test itself in a SPREAD module."""
+    module = nodeid.split("::", 1)[0]
+    return nodeid if module in SPREAD else module
+
+
+def pytest_collection_modifyitems(items):
+    """The longest units first (a stable sort: the others keep their order)."""
+    rank = {unit: i for i, unit in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(_unit(item.nodeid), len(rank)))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """Loadscope scheduling, with every test of the :data:`SPREAD` modules a unit of its own."""
+    if config.getoption("dist") != "loadscope":
+        return None
+    from xdist.scheduler import LoadScopeScheduling  # noqa: PLC0415 - only with xdist
+
+    class Spread(LoadScopeScheduling):
+        def _split_scope(self, nodeid):
+            if nodeid.split("::", 1)[0] in SPREAD:
+                return nodeid
+            return super()._split_scope(nodeid)
+
+    return Spread(config, log)

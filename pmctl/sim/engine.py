@@ -18,6 +18,7 @@ receives arrays and works elementwise (all pmctl blocks do).
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import control as ct
@@ -349,12 +350,15 @@ def integrate(sys, t, x0, *, inputs=0.0, params=None, method="LSODA", rtol=1e-8,
         def u_at(tt):
             return none
     else:
+        times, last, columns = t.tolist(), len(t) - 1, np.ascontiguousarray(U.T)
+
         def u_at(tt):
             # python-control's own linear interpolation, term for term, so that both
-            # engines feed the blocks bit-identical inputs
-            idx = np.clip(np.searchsorted(t, tt, side="left"), 1, len(t) - 1)
-            frac = (tt - t[idx - 1]) / (t[idx] - t[idx - 1])
-            return U[..., idx - 1] * (1.0 - frac) + U[..., idx] * frac
+            # engines feed the blocks bit-identical inputs (np.searchsorted(side="left")
+            # and np.clip, in Python floats: several times faster per call)
+            idx = min(max(bisect.bisect_left(times, tt), 1), last)
+            frac = (tt - times[idx - 1]) / (times[idx] - times[idx - 1])
+            return columns[idx - 1] * (1.0 - frac) + columns[idx] * frac
 
     soln = solve_ivp(lambda tt, xx: loop.rhs(tt, xx, u_at(tt)), (t[0], t[-1]), x0,
                      t_eval=t, method=method, rtol=rtol, atol=atol, max_step=max_step)

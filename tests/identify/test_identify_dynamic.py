@@ -5,7 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
-from identify_cases import MUSCLES, STATIC_PRESSURES, inside, records
+from identify_cases import MUSCLES, NOISY_RTOL, STATIC_PRESSURES, inside, records
 from matplotlib.figure import Figure
 
 from pmctl import (
@@ -61,7 +61,7 @@ def noisy_fit():
     _name, coeffs, spring, mass = MUSCLES[0]
     static = fit_static(measurement_noise(synthetic_static(coeffs, STATIC_PRESSURES), RIG_NOISE,
                                           seed=11), spring=spring)
-    truth = records(0, dt=1e-3, T=20.0, bandwidth=0.2)
+    truth = records(0, dt=1e-3, T=20.0, bandwidth=0.2, rtol=NOISY_RTOL)
     noisy = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(truth)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -78,7 +78,7 @@ def test_noisy_fit_is_honest_and_predicts_a_held_out_record(noisy_fit):
     assert fit.pressure_noise == pytest.approx((1e3, 1e3), rel=0.05)
     profile = excitation_profile("steps", (100e3, 600e3), T=20.0, dt=1e-3, seed=5,
                                  bandwidth=0.2, settle=0.5)
-    held = synthetic_record(coeffs, profile, M=mass, noise=RIG_NOISE, seed=99)
+    held = synthetic_record(coeffs, profile, M=mass, noise=RIG_NOISE, seed=99, rtol=NOISY_RTOL)
     check = fit.validate(held, M=mass)
     assert check.rms_error < 3 * RIG_NOISE["x"]
     assert check.max_abs_error < 15 * RIG_NOISE["x"]
@@ -88,7 +88,7 @@ def test_noisy_fit_is_honest_and_predicts_a_held_out_record(noisy_fit):
 def test_damping_only_fit_carries_the_static_uncertainty():
     # the same exact static coefficients, once with a negligible covariance and once with
     # a large one: the damping held on them inherits that uncertainty, G C G^T
-    record = {k: v[:3000] for k, v in records(-1)[0].items()}
+    record = {k: v[:3000] for k, v in records(-1, rtol=NOISY_RTOL)[0].items()}
     record = measurement_noise(record, {"x": 10e-6}, seed=3)
     exact = fit_static(measurement_noise(synthetic_static("C", STATIC_PRESSURES[1:8]),
                                          {"F": 1e-6}, seed=4))
@@ -111,7 +111,7 @@ def test_a_record_without_deflation_cannot_identify_the_deflation_damping():
 
 
 def test_plot_and_bad_arguments():
-    record = {k: v[:1500] for k, v in records(-1)[0].items()}
+    record = {k: v[:1500] for k, v in records(-1, rtol=NOISY_RTOL)[0].items()}
     fit = fit_dynamic(record, M=3.0, static="C", free=("B0i",), pressure_cutoff=None)
     assert isinstance(fit.plot(), Figure)
     with pytest.raises(ValueError, match=r"M must be one mass > 0 kg or one per record \(1\)"):

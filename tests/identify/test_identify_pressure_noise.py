@@ -2,13 +2,18 @@
 
 import numpy as np
 import pytest
-from identify_cases import records
+from identify_cases import NOISY_RTOL, records
 
 from pmctl.identify import RIG_NOISE, _pressure_noise, fit_dynamic, measurement_noise
 from pmctl.identify._pressure_noise import MODE_LIMIT, Whitening, noise_modes, pressure_response
 from pmctl.identify.dynamic import _lowpass
 
 DAMPING = ("B0i", "B1i", "B0d", "B1d")
+
+
+def truth():
+    """Table 1 C's chirp and triangle records (3 and 6 kg), simulated for adding noise to."""
+    return records(-1, rtol=NOISY_RTOL)
 
 
 def test_pressure_noise_moves_the_estimates_as_the_covariance_propagates_it():
@@ -20,7 +25,7 @@ def test_pressure_noise_moves_the_estimates_as_the_covariance_propagates_it():
     # own rough fit, so a refit also moves W, by a second-order amount that the coverage
     # benchmark measures (benchmarks/identify_coverage.py --linear)
     sigma, seed = 1e3, 7
-    base = [measurement_noise(r, {"x": 10e-6}, seed=i) for i, r in enumerate(records(-1))]
+    base = [measurement_noise(r, {"x": 10e-6}, seed=i) for i, r in enumerate(truth())]
     kw = {"M": [3.0, 6.0], "static": "C", "pressure_noise": sigma, "estimator": "ols"}
     fit0 = fit_dynamic(base, **kw)
     rng = np.random.default_rng(seed)
@@ -77,7 +82,7 @@ def test_generalised_least_squares_reaches_the_gauss_markov_bound():
     # (J_w^T J_w)^-1 (Aitken), the smallest any linear unbiased estimator has; the fit
     # computes it as the sum of the position and the pressure noise's parts, with s^2 from
     # the whitened residual, so the two agree only if the noise is accounted for as it is
-    base = [measurement_noise(r, RIG_NOISE, seed=20 + i) for i, r in enumerate(records(-1))]
+    base = [measurement_noise(r, RIG_NOISE, seed=20 + i) for i, r in enumerate(truth())]
     gls, ols = (fit_dynamic(base, M=[3.0, 6.0], static="C", estimator=e) for e in ("gls", "ols"))
     solution = gls._solution
     Jw = solution.weigh(solution.jacobian)
@@ -88,7 +93,7 @@ def test_generalised_least_squares_reaches_the_gauss_markov_bound():
 
 
 def test_a_record_too_long_to_weight_is_weighted_as_white_noise(monkeypatch):
-    record = measurement_noise({k: v[:1500] for k, v in records(-1)[0].items()}, RIG_NOISE)
+    record = measurement_noise({k: v[:1500] for k, v in truth()[0].items()}, RIG_NOISE)
     kw = {"M": 3.0, "static": "C", "free": ("B0i",)}
     ols = fit_dynamic(record, estimator="ols", **kw)
     monkeypatch.setattr(_pressure_noise, "MAX_RESPONSES", 10)
@@ -101,7 +106,7 @@ def test_a_record_too_long_to_weight_is_weighted_as_white_noise(monkeypatch):
 @pytest.mark.slow
 def test_unfiltered_pressure_noise_is_propagated_from_draws():
     # without a filter the exact sum would take one replay per sample: 400 draws instead
-    record = measurement_noise({k: v[:1500] for k, v in records(-1)[0].items()}, RIG_NOISE)
+    record = measurement_noise({k: v[:1500] for k, v in truth()[0].items()}, RIG_NOISE)
     kw = {"M": 3.0, "static": "C", "free": ("B0i",), "pressure_cutoff": None}
     default, drawn, without = (fit_dynamic(record, pressure_noise=n, realisations=r, **kw)
                                for n, r in ((1e3, None), (1e3, 400), (None, None)))
@@ -115,7 +120,7 @@ def test_exact_pressure_noise_covariance_agrees_with_noise_draws():
     # Monte Carlo error of 1 / sqrt(3000) = 1.8 %: within 4 of those
     # (the ordinary fit, where the pressure noise is most of the variance; the generalised
     # one propagates it by the same code)
-    base = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(records(-1))]
+    base = [measurement_noise(r, RIG_NOISE, seed=i) for i, r in enumerate(truth())]
     exact, drawn = (fit_dynamic(base, M=[3.0, 6.0], static="C", realisations=n,
                                 estimator="ols") for n in (None, 1500))
     assert exact.coeffs["B0i"] == drawn.coeffs["B0i"]          # same fit, other intervals
