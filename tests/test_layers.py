@@ -12,9 +12,12 @@ Every import counts: at module level and inside functions, absolute and relative
 from __future__ import annotations
 
 import ast
+import importlib
 from pathlib import Path
 
 import pytest
+
+import pmctl
 
 PACKAGE = Path(__file__).resolve().parents[1] / "pmctl"
 
@@ -142,6 +145,31 @@ def test_the_top_holds_only_the_public_names_the_cli_and_private_helpers():
     extra = [n for n in top if n not in ("__init__.py", "__main__.py", "cli.py")
              and not n.startswith("_")]
     assert extra == []
+
+
+#: The layer packages, each with an ``__all__`` of its modules' public names.
+LAYER_PACKAGES = ("pmctl.model", "pmctl.blocks", "pmctl.codegen", "pmctl.sim", "pmctl.sim.sampled",
+                  "pmctl.identify", "pmctl.studies", "pmctl.studies.comparison", "pmctl.app",
+                  "pmctl.paper")
+
+
+@pytest.mark.parametrize("name", ["pmctl", *LAYER_PACKAGES])
+def test_every_public_name_imports(name):
+    package = importlib.import_module(name)
+    missing = [n for n in package.__all__ if not hasattr(package, n)]
+    assert missing == []
+    assert len(set(package.__all__)) == len(package.__all__)
+
+
+def test_the_main_entry_points_are_where_the_docs_say():
+    from pmctl.studies import monte_carlo, sweep, tune  # noqa: PLC0415
+
+    assert {"simulate", "simulate_sampled", "simulate_batch", "closed_loop",
+            "paper_loop"} <= set(pmctl.__all__)
+    assert (pmctl.simulate_sampled.__module__, pmctl.simulate_batch.__module__) == (
+        "pmctl.sim.sampled.simulate", "pmctl.sim.batch")
+    assert [f.__module__ for f in (monte_carlo, sweep, tune)] == [
+        "pmctl.studies.montecarlo", "pmctl.studies.montecarlo", "pmctl.studies.tuning"]
 
 
 def test_imports_run_downward_only():
