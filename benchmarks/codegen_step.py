@@ -168,7 +168,7 @@ def main():
     print(f"PBCNDO double: C step {ns:.1f} ns per call (target < 1000 ns; at 1 kHz "
           f"{ns * 1e-9 * 1e3 * 100:.4f} % of a core)")
     print(f"  the same step from Python via ctypes: {via_ctypes:.2f} us per call")
-    print(f"  the Python blocks at one sample (pmctl.sampled's work): {in_python:.1f} us "
+    print(f"  the Python blocks at one sample (pmctl.sim.sampled's work): {in_python:.1f} us "
           f"= {in_python * 1e3 / ns:.0f} x the C step")
 
 

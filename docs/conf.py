@@ -50,10 +50,12 @@ nitpicky = True
 
 # --- API reference -------------------------------------------------------------------
 # docs/api/ is written when this configuration is read, before Sphinx looks for source
-# files, from the __all__ lists of pmctl and its submodules (_ext/api_pages.py); it is
-# not committed.
+# files, from the __all__ lists of pmctl and of every public module of its layers
+# (_ext/api_pages.py); it is not committed.
 api_pages_package = "pmctl"
 api_pages_folder = "api"
+# the API index lists the layers in this order, lowest first (as tests/test_layers.py ranks them)
+api_pages_layers = ["model", "blocks", "codegen", "sim", "identify", "studies", "app", "paper"]
 autosummary_generate = True
 autosummary_ignore_module_all = False
 autodoc_default_options = {"member-order": "bysource"}
@@ -72,6 +74,10 @@ numpydoc_xref_aliases = {
 # "float, default 10.0", "list of dict", "default 0 and 600e3", '{"sine", "step"} or
 # callable' (after a closing brace numpydoc keeps "or" as a word of its own).
 numpydoc_xref_ignore = {"default", "optional", "of", "and", "or"}
+nitpick_ignore = [
+    # what ArgumentParser.add_subparsers returns: private to argparse, not in Python's docs
+    ("py:obj", "argparse._SubParsersAction"),
+]
 
 # --- Cross-references into other projects, offline ----------------------------------
 # CI and the developers' machines have no network besides package registries, so

@@ -85,6 +85,9 @@ OBJECTS = {
     "distributed": ("Dask.distributed", "stable", "https://distributed.dask.org/en/stable/", [
         ("dask.distributed.Client", "py:class", "api.html#distributed.Client", "-"),
     ]),
+    "bokeh": ("Bokeh", "latest", "https://docs.bokeh.org/en/latest/", [
+        ("bokeh.server.server.Server", "py:class", "docs/reference/server/server.html#$", "-"),
+    ]),
 }
 
 

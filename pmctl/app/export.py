@@ -27,7 +27,7 @@ def python_snippet(settings):
 
     Parameters
     ----------
-    settings : TunerSettings
+    settings : ~pmctl.app.TunerSettings
         The page's settings.
 
     Returns

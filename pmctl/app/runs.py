@@ -88,7 +88,7 @@ def build_loop(settings):
 
     Parameters
     ----------
-    settings : TunerSettings
+    settings : ~pmctl.app.TunerSettings
         The page's settings.
 
     Returns
@@ -120,7 +120,7 @@ class TunerRun:
 
     Parameters
     ----------
-    settings : TunerSettings
+    settings : ~pmctl.app.TunerSettings
         The settings run (a copy).
     resp : control.TimeResponseData or None
         The response; None if the run failed.
@@ -161,7 +161,7 @@ def run_settings(settings):
 
     Parameters
     ----------
-    settings : TunerSettings
+    settings : ~pmctl.app.TunerSettings
         The page's settings; ``settings.gains`` are passed as ``params``.
 
     Returns

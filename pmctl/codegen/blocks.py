@@ -54,8 +54,8 @@ def controller_parts(controller, observer=None, params=None):
 
     Returns
     -------
-    list of Part
-        The controller's part, then the observer's if any.
+    list
+        The controller's part, then the observer's if any, each a ``Part``.
 
     Raises
     ------

@@ -207,7 +207,7 @@ def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None):
     ------
     ImportError
         Without FMPy, which provides the FMI 2.0 headers.
-    CompilerError
+    ~pmctl.codegen.CompilerError
         Without a C compiler, or if the code does not compile warning-free.
 
     Notes

@@ -59,7 +59,7 @@ class CompiledPart:
 
     Parameters
     ----------
-    compiled : CompiledController
+    compiled : ~pmctl.codegen.CompiledController
         From :func:`~pmctl.codegen.build`.
     loop : pmctl.sim.engine.CompiledLoop
         The loop whose controller (and observer) the code was generated from.

@@ -13,7 +13,7 @@ def signal(resp, name):
     Parameters
     ----------
     resp : control.TimeResponseData
-        Result of :func:`simulate` or ``control.input_output_response``.
+        Result of :func:`~pmctl.simulate` or ``control.input_output_response``.
     name : str
         Signal label (``"x"``, ``"e"``, ``"plant_v"``, ...).
 
