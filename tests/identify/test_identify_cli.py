@@ -37,6 +37,7 @@ def _pmctl(*args):
                           text=True, check=False)
 
 
+@pytest.mark.slow
 def test_identify_then_simulate_round_trip(files):
     out = files / "muscle.json"
     proc = _pmctl("identify", "--static", str(files / "static.csv"), "--dynamic",

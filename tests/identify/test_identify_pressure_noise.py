@@ -16,6 +16,7 @@ def truth():
     return records(-1, rtol=NOISY_RTOL)
 
 
+@pytest.mark.slow
 def test_pressure_noise_moves_the_estimates_as_the_covariance_propagates_it():
     # The pressure-noise part of the covariance is E[d d^T] over the filtered noise, with
     # d = -A dr, A = (J_w^T J_w)^-1 J_w^T W the estimator's gain (J_w = W J) and dr the
