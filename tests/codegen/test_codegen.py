@@ -86,6 +86,66 @@ def test_code_uses_only_math_h_no_globals_no_heap(real, tmp_path, compiler):  # 
     assert public == [f"{code.prefix}_{f}" for f in ("default_params", "init", "reset", "step")]
 
 
+
+def test_fast_math_is_refused_at_compile_time(tmp_path, compiler):  # noqa: F811
+    # -ffast-math would drop the isfinite() tests, and a NaN sample would reach the valve
+    code = _generate("pbcndo", tmp_path)
+    with pytest.raises(CompilerError, match="without -ffast-math"):
+        compile_c([code.source], tmp_path / "fast.o", cc=compiler, shared=False,
+                  include=[code.directory], extra=["-ffast-math"])
+
+
+#: Steps of a C++ program that uses the generated controller: the start and two samples.
+CPP_MAIN = """\
+#include <cstdio>
+#include "{prefix}.h"
+
+int main()
+{{
+    {prefix}_params params;
+    {prefix}_state state;
+    {prefix}_outputs out;
+    {prefix}_default_params(&params);
+    const {prefix}_inputs start = {{0.023, 0.0, 0.023, 0.0, 0.0}};
+    {prefix}_init(&state, &params, &start);
+    const {prefix}_inputs samples[2] = {{{{0.024, 0.001, 0.0235, 0.002, 0.0}},
+                                        {{0.0245, 0.002, 0.0238, 0.003, -0.001}}}};
+    for (int k = 0; k < 2; ++k) {{
+        const int status = {prefix}_step(&state, &params, &samples[k], &out);
+        std::printf("%d %.17g %.17g\\n", status, (double)out.P, (double)out.d_hat);
+    }}
+    return 0;
+}}
+"""
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_cpp_firmware_includes_the_header_and_links_the_c_object(real, tmp_path,
+                                                                 compiler):  # noqa: F811
+    cxx = shutil.which("g++") or shutil.which("clang++")
+    require(cxx is not None, "no C++ compiler (g++ or clang++) was found")
+    code = _generate("pbcndo", tmp_path, real)
+    obj = compile_c([code.source], tmp_path / "ctrl.o", cc=compiler, shared=False,
+                    include=[code.directory])
+    main = tmp_path / "main.cpp"
+    main.write_text(CPP_MAIN.format(prefix=code.prefix))
+    program = tmp_path / "firmware"
+    result = subprocess.run([cxx, "-std=c++11", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                             f"-I{code.directory}", str(main), str(obj), "-lm", "-o",
+                             str(program)], capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr
+    lines = subprocess.run([str(program)], capture_output=True, text=True,
+                           check=True).stdout.split("\n")
+    # the same steps through the shared library Python loads: the same numbers, bit for bit
+    compiled = build(code)
+    compiled.init(0.023, 0.0, 0.023, 0.0, 0.0)
+    for line, sample in zip(lines, [(0.024, 0.001, 0.0235, 0.002, 0.0),
+                                    (0.0245, 0.002, 0.0238, 0.003, -0.001)], strict=False):
+        status, P, d_hat = line.split()
+        step = compiled.step(*sample)
+        assert (int(status), float(P), float(d_hat)) == (step.status, step.P, step.d_hat)
+    assert len([line for line in lines if line]) == 2
+
 def test_float_code_has_float_literals_and_functions_only(tmp_path):
     for name in VARIANTS:
         text = _generate(name, tmp_path, "float").source.read_text()

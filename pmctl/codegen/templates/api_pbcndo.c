@@ -2,7 +2,7 @@
 void ${prefix}_init(${prefix}_state *state, const ${prefix}_params *params,
 ${init_indent}const ${prefix}_inputs *start)
 {
-    /* z(0) that makes d_hat(0) = 0 (the observer's rest state in pmctl.simulate.rest_state) */
+    /* z(0) that makes d_hat(0) = 0 (the observer's rest state in pmctl.sim.simulate.rest_state) */
     const ${obs_ptype} *o = &params->${obs};
     real e = start->x - start->x_ref;
     state->${obs}.z = -(o->c1 * e + o->c2 * (start->v - start->v_ref + e));
@@ -29,7 +29,7 @@ ${step_indent}const ${prefix}_inputs *in, ${prefix}_outputs *out)
         return ${PREFIX}_BAD_INPUT;
     }
     /* the observer's output first, then the law, then the observer's forward-Euler step
-     * driven by the pressure applied (pmctl.sampled's order) */
+     * driven by the pressure applied (pmctl.sim.sampled's order) */
     d_hat = ${obs_fn}_estimate(o, state->${obs}.z, in);
     status = ${ctrl_fn}_law(&params->${ctrl}, in, d_hat, &P);
     if (status != ${PREFIX}_OK) {

@@ -1,5 +1,6 @@
 
-/* Block "${block}" (pmctl.friction): input v [m/s], output d [N] (pmctl.friction_force). */
+/* Block "${block}" (pmctl.blocks.friction): input v [m/s], output d [N]
+ * (pmctl.blocks.friction.friction_force). */
 static void ${fn}_outputs(const ${ptype} *p, const real *x, real *y)
 {
     (void)x;

@@ -6,12 +6,18 @@
  * they held (${prefix}_default_params). Sample period Ts = ${Ts} s; arithmetic in ${real}.
  * Regenerate instead of editing: every number here comes from the Python blocks.
  *
- * C99, no heap, no globals, reentrant; the only library used is <math.h>.
+ * C99, no heap, no globals, reentrant; the only library used is <math.h>. C linkage under
+ * C++; the source refuses -ffast-math, which would remove its tests for non-finite inputs.
  * Call ${prefix}_init once, then ${prefix}_step every Ts seconds with the latest
  * measurement; hold out.P on the valve until the next call. All quantities in SI units.
  */
 #ifndef ${guard}
 #define ${guard}
+
+/* C linkage, so that C++ firmware can include this header and link the C object. */
+#ifdef __cplusplus
+extern "C" {
+#endif
 
 /* Arithmetic type of every quantity. */
 typedef ${real} ${prefix}_real;
@@ -64,5 +70,9 @@ void ${prefix}_reset(${prefix}_state *state);
  * Returns a status code (${PREFIX}_OK, ...). */
 int ${prefix}_step(${prefix}_state *state, const ${prefix}_params *params,
 ${step_indent}const ${prefix}_inputs *in, ${prefix}_outputs *out);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif /* ${guard} */

@@ -1,6 +1,6 @@
 
 /* Net muscle force [N] of ${block}'s model at pressure P [Pa], contraction x [m] and
- * velocity v [m/s] (pmctl.model.net_muscle_force). Returns a status code. */
+ * velocity v [m/s] (pmctl.model.laws.net_muscle_force). Returns a status code. */
 static int ${fn}_net_muscle_force(
     const ${ptype} *p, real P, real x, real v, real *force)
 {

@@ -1,6 +1,6 @@
 
 /* Pressure P [Pa] at which the net muscle force of ${block}'s model is force [N]
- * (pmctl.model.pressure_for_net_force). Returns a status code. */
+ * (pmctl.model.laws.pressure_for_net_force). Returns a status code. */
 static int ${fn}_pressure_for_net_force(
     const ${ptype} *p, real force, real x, real v, real *P)
 {

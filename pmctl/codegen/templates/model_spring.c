@@ -1,5 +1,5 @@
 
-/* Breakpoint P* [Pa] of the spring law of ${block} (pmctl.coefficients.spring_breakpoint):
+/* Breakpoint P* [Pa] of the spring law of ${block} (pmctl.model.coefficients.spring_breakpoint):
  * HUGE_VAL for a one-range law; returns 0 for two distinct parallel lines. */
 static int ${fn}_breakpoint(
     const ${ptype} *p, real *p_star)
@@ -15,7 +15,7 @@ static int ${fn}_breakpoint(
 }
 
 /* Damping B0 [N s/m], B1 [N s/(m Pa)] of ${block} at velocity v [m/s], rule "${rule}"
- * (pmctl.model.damping_coefficients). */
+ * (pmctl.model.laws.damping_coefficients). */
 static void ${fn}_damping(
     const ${ptype} *p, real v, real *B0, real *B1)
 {

@@ -1,6 +1,6 @@
 
 /* Disturbance estimate d_hat = z + c1 x1 + c2 x2 [N] of ${block} (eq. 50,
- * pmctl.observer.ndo), with x1 = e and x2 = e' + e. */
+ * pmctl.blocks.observer.ndo), with x1 = e and x2 = e' + e. */
 static real ${fn}_estimate(
     const ${ptype} *p, real z, const ${prefix}_inputs *in)
 {

@@ -1,5 +1,5 @@
 
-/* Passivity-based law of ${block} (eq. 38, pmctl.pbc.pbc_controller): the pressure P [Pa]
+/* Passivity-based law of ${block} (eq. 38, pmctl.blocks.pbc.pbc_controller): the pressure P [Pa]
  * for the disturbance estimate d_hat [N], clipped to [P_min, P_max]. Returns a status. */
 static int ${fn}_law(
     const ${ptype} *p, const ${prefix}_inputs *in, real d_hat, real *P)

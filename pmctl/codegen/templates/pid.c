@@ -1,5 +1,5 @@
 
-/* PID law of ${block} (pmctl.pid.pid_controller): the error eps [m], its rate [m/s], the
+/* PID law of ${block} (pmctl.blocks.pid.pid_controller): the error eps [m], its rate [m/s], the
  * unlimited pressure raw [Pa] and P = clip(raw, P_min, P_max). Returns a status code. */
 static int ${fn}_law(
     const ${ptype} *p, const ${stype} *s, const ${prefix}_inputs *in, real *eps, real *rate,
