@@ -123,6 +123,24 @@ def test_a_step_that_is_not_a_multiple_of_ts_is_refused(build_dir, tmp_path,
         fmpy.simulate_fmu(str(path), stop_time=0.1, output_interval=0.015, logger=lambda *a: None)
 
 
+
+@pytest.mark.parametrize(("Ts", "reason"), [
+    (0.0, "the parameter Ts must be a finite number > 0 s"),
+    (float("nan"), "the parameter Ts must be a finite number > 0 s"),
+    (-0.01, "the parameter Ts must be a finite number > 0 s"),
+    (1e-300, "a multiple of the parameter Ts, of 1 to 1e9 samples"),
+])
+def test_a_sample_period_that_cannot_work_is_refused_with_the_reason(Ts, reason, build_dir,
+                                                                    tmp_path, fmpy):  # noqa: F811
+    # before the number of samples is converted to an integer (undefined for NaN or inf)
+    _, path = _fmu("pbc", "double", build_dir, tmp_path)
+    messages = []
+    with pytest.raises(fmpy.fmi1.FMICallException, match="fmi2DoStep failed"):
+        fmpy.simulate_fmu(str(path), stop_time=0.1, output_interval=0.01,
+                          start_values={"Ts": Ts},
+                          logger=lambda *args: messages.append(args[-1].decode()))
+    assert any(reason in m for m in messages), messages
+
 def test_without_fmpy_export_says_what_to_install(tmp_path, monkeypatch):
     code = generate_c(loop_for("pbc", "C2"), Ts=0.01, out_dir=tmp_path)
     monkeypatch.setitem(sys.modules, "fmpy", None)

@@ -12,6 +12,9 @@
 #include "fmi2Functions.h"
 #include "${prefix}.h"
 
+/* Most samples one fmi2DoStep makes (within the range of long on every platform). */
+#define ${PREFIX}_FMU_MAX_SAMPLES 1e9
+
 #define GUID "${guid}"
 
 typedef enum { INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED } Mode;
@@ -329,15 +332,27 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 {
     Instance *inst = (Instance *)c;
     double Ts = (double)inst->params.Ts;
-    double samples = floor(communicationStepSize / Ts + 0.5);
-    long k, n = (long)samples;
+    double samples;
+    long k, n;
     (void)noSetFMUStatePriorToCurrentCommunicationPoint;
     if (inst->mode != STEPPING) {
         return refuse(c, "fmi2DoStep: call fmi2ExitInitializationMode first");
     }
-    if (n < 1 || fabs(communicationStepSize - samples * Ts) > 1e-6 * communicationStepSize) {
-        return refuse(c, "fmi2DoStep: the step size must be a multiple of the parameter Ts");
+    /* every number checked before it is converted: (long) of a NaN, an infinity or a value
+     * beyond the range of long is undefined behaviour */
+    if (!(isfinite(Ts) && Ts > 0.0)) {
+        return refuse(c, "fmi2DoStep: the parameter Ts must be a finite number > 0 s");
     }
+    if (!(isfinite(communicationStepSize) && communicationStepSize > 0.0)) {
+        return refuse(c, "fmi2DoStep: the step size must be a finite number > 0 s");
+    }
+    samples = floor(communicationStepSize / Ts + 0.5);
+    if (!(samples >= 1.0 && samples <= ${PREFIX}_FMU_MAX_SAMPLES)
+        || fabs(communicationStepSize - samples * Ts) > 1e-6 * communicationStepSize) {
+        return refuse(c, "fmi2DoStep: the step size must be a multiple of the parameter Ts, "
+                         "of 1 to 1e9 samples");
+    }
+    n = (long)samples;
     for (k = 0; k < n; k++) {
         inst->status = ${prefix}_step(&inst->state, &inst->params, &inst->inputs, &inst->outputs);
     }
