@@ -8,7 +8,9 @@ For each controller (PBCNDO, PBC, PID with the paper's defaults, plant C2's scen
 arithmetic type, the generated code is compiled at -O2 with pmctl.codegen's flags, together
 with a small C driver that calls <prefix>_step on the inputs a 10 s SIL run recorded (1001
 samples, replayed cyclically) and times the calls with clock_gettime. The object size is
-`size` of <prefix>.o (text, data, bss). For comparison: the step called from Python through
+`size` of <prefix>.o (text, data, bss); where arm-none-eabi-gcc is installed, also of the float
+code built for an Arm Cortex-M4F (CORTEX_M4F_FLAGS), with the stack of its step
+(-fstack-usage). For comparison: the step called from Python through
 ctypes, and the Python blocks' evaluation at one sample (outputs and forward-Euler update,
 as pmctl.sim.sampled makes it). Times are medians of --repeat runs.
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -26,7 +29,7 @@ from pathlib import Path
 
 from pmctl.blocks.loops import paper_loop
 from pmctl.codegen import build, find_compiler, generate_c
-from pmctl.codegen.compiler import FLAGS, compile_c
+from pmctl.codegen.compiler import CORTEX_M4F_FLAGS, FLAGS, compile_c
 from pmctl.sim.sampled import simulate_sampled
 
 DRIVER = r"""
@@ -132,6 +135,22 @@ def ctypes_step_us(compiled, table, repeat):
     return statistics.median(times)
 
 
+def cortex_m4f_size(code, folder):
+    """text, data, bss [bytes] of the Cortex-M4F object and the stack of its step [bytes]."""
+    arm = shutil.which("arm-none-eabi-gcc")
+    if arm is None:
+        return None
+    obj = folder / f"{code.prefix}_m4f.o"
+    subprocess.run([arm, *FLAGS, *CORTEX_M4F_FLAGS, "-O2", "-fstack-usage", "-c",
+                    str(code.source), "-o", str(obj)], check=True)
+    text, data, bss = subprocess.run([arm.replace("-gcc", "-size"), str(obj)],
+                                     capture_output=True, text=True,
+                                     check=True).stdout.splitlines()[1].split()[:3]
+    stack = next(int(line.split()[1]) for line in obj.with_suffix(".su").read_text().splitlines()
+                 if line.split()[0].endswith(f"{code.prefix}_step"))
+    return int(text), int(data), int(bss), stack
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=2_000_000)
@@ -161,6 +180,10 @@ def main():
         text, data, bss = object_size(code, folder, cc)
         results[(controller, real)] = (ns, code)
         print(f"{controller + ' ' + real:<18} {ns:7.1f} ns {text:7d} {data:5d} {bss:4d}")
+        m4f = cortex_m4f_size(code, folder) if real == "float" else None
+        if m4f:
+            print(f"{'  Cortex-M4F':<18} {'':>10} {m4f[0]:7d} {m4f[1]:5d} {m4f[2]:4d}   "
+                  f"step stack {m4f[3]} B")
     ns, code = results[("pbcndo", "double")]
     loop = paper_loop("pbcndo", "C2")
     via_ctypes = ctypes_step_us(build(code), tables["pbcndo"], args.repeat)

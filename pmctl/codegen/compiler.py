@@ -14,12 +14,18 @@ from typing import NamedTuple
 
 from .generate import GeneratedCode
 
-__all__ = ["FLAGS", "STATUS", "CompiledController", "CompilerError", "StepResult", "build",
-           "compile_c", "find_compiler"]
+__all__ = ["CORTEX_M4F_FLAGS", "FLAGS", "STATUS", "CompiledController", "CompilerError",
+           "StepResult", "build", "compile_c", "find_compiler"]
 
 #: Flags of every build: C99, every warning an error, and no floating-point contraction
 #: (a fused multiply-add would round differently from Python).
 FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off")
+
+#: Flags, with :data:`FLAGS`, of a build of the ``real="float"`` code for an Arm Cortex-M4F
+#: (single-precision FPU, hard-float calls), as ``arm-none-eabi-gcc`` takes them; the two
+#: warnings make any silent widening to double or narrowing conversion an error.
+CORTEX_M4F_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard",
+                    "-Wdouble-promotion", "-Wconversion")
 
 #: Meaning of the status codes returned by ``<prefix>_step``.
 STATUS = {

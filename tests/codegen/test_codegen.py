@@ -28,7 +28,7 @@ from pmctl import (
     spring_breakpoint,
 )
 from pmctl.codegen import STATUS, CompilerError, GeneratedCode, build, generate_c
-from pmctl.codegen.compiler import FLAGS, compile_c
+from pmctl.codegen.compiler import CORTEX_M4F_FLAGS, FLAGS, compile_c
 
 TS = 0.01
 #: A one-range spring law (Km = Kn): Table 1's C with the Km line everywhere.
@@ -145,6 +145,37 @@ def test_cpp_firmware_includes_the_header_and_links_the_c_object(real, tmp_path,
         step = compiled.step(*sample)
         assert (int(status), float(P), float(d_hat)) == (step.status, step.P, step.d_hat)
     assert len([line for line in lines if line]) == 2
+
+
+def _arm(tool):
+    path = shutil.which(f"arm-none-eabi-{tool}")
+    require(path is not None, f"arm-none-eabi-{tool} was not found (Debian: gcc-arm-none-eabi)")
+    return path
+
+
+@pytest.mark.parametrize("name", ["pbcndo", "pbc", "pid", "pid_filtered", "pbcndo_one_range"])
+def test_float_code_builds_for_cortex_m4f_in_single_precision(name, tmp_path):
+    code = _generate(name, tmp_path, "float")
+    obj = tmp_path / f"{name}.o"
+    result = subprocess.run([_arm("gcc"), *FLAGS, *CORTEX_M4F_FLAGS, "-O2", "-fstack-usage",
+                             "-c", str(code.source), "-o", str(obj)], capture_output=True,
+                            text=True, check=False)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""
+    symbols = subprocess.run([_arm("nm"), str(obj)], capture_output=True, text=True,
+                             check=True).stdout.split("\n")
+    undefined = {line.split()[-1] for line in symbols if line.split()[:1] == ["U"]}
+    # no run-time helper of soft double arithmetic (__aeabi_dadd, ...): every operation is
+    # single precision on the FPU; tanhf is the only library function
+    assert undefined <= {"tanhf"}
+    _text, data, bss = subprocess.run([_arm("size"), str(obj)], capture_output=True, text=True,
+                                      check=True).stdout.splitlines()[1].split()[:3]
+    assert (int(data), int(bss)) == (0, 0)                    # no globals
+    usage = obj.with_suffix(".su").read_text().splitlines()    # "file:line:col:name bytes kind"
+    step = [line.split() for line in usage if line.split()[0].endswith(f"{code.prefix}_step")]
+    assert len(step) == 1
+    assert step[0][2] == "static"                              # bounded, known when compiled
+    assert int(step[0][1]) < 256
 
 def test_float_code_has_float_literals_and_functions_only(tmp_path):
     for name in VARIANTS:
