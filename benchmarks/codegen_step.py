@@ -95,12 +95,13 @@ def c_step_ns(code, table, folder, calls, repeat, cc):
     return statistics.median(times)
 
 
-def object_size(code, folder, cc):
-    obj = compile_c([code.source], folder / f"{code.prefix}.o", cc=cc, opt="-O2", shared=False,
-                    include=[code.directory])
-    text, data, bss = subprocess.run(["size", str(obj)], capture_output=True, text=True,
+def object_size(code, folder, cc, *, size="size", extra=(), name=None):
+    """text, data, bss [bytes] of the code built at -O2 (with ``extra`` flags), and the object."""
+    obj = compile_c([code.source], folder / f"{name or code.prefix}.o", cc=cc, opt="-O2",
+                    shared=False, include=[code.directory], extra=extra)
+    text, data, bss = subprocess.run([size, str(obj)], capture_output=True, text=True,
                                      check=True).stdout.splitlines()[1].split()[:3]
-    return int(text), int(data), int(bss)
+    return (int(text), int(data), int(bss)), obj
 
 
 def python_sample_us(loop, table, repeat):
@@ -140,15 +141,12 @@ def cortex_m4f_size(code, folder):
     arm = shutil.which("arm-none-eabi-gcc")
     if arm is None:
         return None
-    obj = folder / f"{code.prefix}_m4f.o"
-    subprocess.run([arm, *FLAGS, *CORTEX_M4F_FLAGS, "-O2", "-fstack-usage", "-c",
-                    str(code.source), "-o", str(obj)], check=True)
-    text, data, bss = subprocess.run([arm.replace("-gcc", "-size"), str(obj)],
-                                     capture_output=True, text=True,
-                                     check=True).stdout.splitlines()[1].split()[:3]
+    sizes, obj = object_size(code, folder, arm, size=arm.replace("-gcc", "-size"),
+                             extra=(*CORTEX_M4F_FLAGS, "-fstack-usage"),
+                             name=f"{code.prefix}_m4f")
     stack = next(int(line.split()[1]) for line in obj.with_suffix(".su").read_text().splitlines()
                  if line.split()[0].endswith(f"{code.prefix}_step"))
-    return int(text), int(data), int(bss), stack
+    return (*sizes, stack)
 
 
 def main():
@@ -177,7 +175,7 @@ def main():
         code = generate_c(loop, Ts=0.01, real=real, prefix=f"{controller}_{real}",
                           out_dir=folder / f"{controller}_{real}")
         ns = c_step_ns(code, tables[controller], folder, args.calls, args.repeat, cc)
-        text, data, bss = object_size(code, folder, cc)
+        (text, data, bss), _ = object_size(code, folder, cc)
         results[(controller, real)] = (ns, code)
         print(f"{controller + ' ' + real:<18} {ns:7.1f} ns {text:7d} {data:5d} {bss:4d}")
         m4f = cortex_m4f_size(code, folder) if real == "float" else None

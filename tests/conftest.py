@@ -120,10 +120,14 @@ LONGEST_FIRST = (
 )
 
 
+def _spread(nodeid):
+    """Whether the test is a scheduling unit of its own (its module is in :data:`SPREAD`)."""
+    return nodeid.split("::", 1)[0] in SPREAD
+
+
 def _unit(nodeid):
     """The scheduling unit of a test: its module, or the test itself in a SPREAD module."""
-    module = nodeid.split("::", 1)[0]
-    return nodeid if module in SPREAD else module
+    return nodeid if _spread(nodeid) else nodeid.split("::", 1)[0]
 
 
 def pytest_collection_modifyitems(items):
@@ -141,8 +145,6 @@ def pytest_xdist_make_scheduler(config, log):
 
     class Spread(LoadScopeScheduling):
         def _split_scope(self, nodeid):
-            if nodeid.split("::", 1)[0] in SPREAD:
-                return nodeid
-            return super()._split_scope(nodeid)
+            return nodeid if _spread(nodeid) else super()._split_scope(nodeid)
 
     return Spread(config, log)
