@@ -5,7 +5,8 @@ Blocks (each a ``control.NonlinearIOSystem``): :func:`muscle_plant`,
 :func:`pid_controller`, :func:`smc_controller`, :func:`adrc_controller`,
 :func:`tracking_error`. Composition:
 :func:`closed_loop`, :func:`paper_loop`. Running: :func:`simulate`, :func:`simulate_sampled`,
-:func:`simulate_batch`, :func:`metrics`.
+:func:`simulate_batch`, :func:`metrics`. Whether a sample period is stable:
+:func:`sampled_stability`, :func:`check_sampled_stability`.
 Drawing: :func:`plot_block_diagram`. Figures of the paper: :mod:`pmctl.paper.figures`.
 Coefficients: :data:`TABLE1`. All quantities in SI units.
 
@@ -18,8 +19,11 @@ The package is layered, each layer a folder that imports only from those below i
 from ._version import __version__ as __version__
 from .blocks import (
     CONTROLLERS,
+    SampledStability,
+    SamplingMarginWarning,
     adrc_controller,
     block_edges,
+    check_sampled_stability,
     closed_loop,
     controller_blocks,
     friction,
@@ -32,6 +36,7 @@ from .blocks import (
     plot_block_diagram,
     pressure_valve,
     reference,
+    sampled_stability,
     smc_controller,
     stribeck_friction,
     tracking_error,
@@ -68,9 +73,12 @@ __all__ = [
     "TABLE1",
     "TABLE1_PRINTED",
     "CoefficientSet",
+    "SampledStability",
+    "SamplingMarginWarning",
     "SimulationError",
     "adrc_controller",
     "block_edges",
+    "check_sampled_stability",
     "closed_loop",
     "controller_blocks",
     "friction",
@@ -87,6 +95,7 @@ __all__ = [
     "reference",
     "resolve_coefficients",
     "rest_state",
+    "sampled_stability",
     "save_coefficients",
     "signal",
     "simulate",

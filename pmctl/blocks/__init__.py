@@ -4,6 +4,7 @@ One module per block: the muscle and its load (:mod:`~pmctl.blocks.plant`),
 friction (:mod:`~pmctl.blocks.friction`, and Stribeck/LuGre in
 :mod:`~pmctl.blocks.friction_models`), the reference (eq. 54), the pressure
 valve, the controllers (PBC, PID, SMC, ADRC) and the observer (NDO).
+:mod:`~pmctl.blocks.stability` checks a sample period on the linearised sampled loop.
 :mod:`~pmctl.blocks.loops` wires them as Figure 2 does and
 :mod:`~pmctl.blocks.diagram` draws the wiring. Blocks read the model
 (:mod:`pmctl.model`) and nothing above it. Inputs, outputs and states are named
@@ -21,6 +22,12 @@ from .pid import DERIVATIVE_MODES, TUNED_GAINS, pid_controller
 from .plant import COEFFICIENT_BOUNDS, MASS_BOUND, muscle_plant
 from .reference import REFERENCE_SHAPES, reference
 from .smc import smc_controller
+from .stability import (
+    SampledStability,
+    SamplingMarginWarning,
+    check_sampled_stability,
+    sampled_stability,
+)
 from .valve import pressure_valve
 
 __all__ = [
@@ -31,8 +38,11 @@ __all__ = [
     "PERIOD",
     "REFERENCE_SHAPES",
     "TUNED_GAINS",
+    "SampledStability",
+    "SamplingMarginWarning",
     "adrc_controller",
     "block_edges",
+    "check_sampled_stability",
     "closed_loop",
     "controller_blocks",
     "eso_step_response",
@@ -47,6 +57,7 @@ __all__ = [
     "plot_block_diagram",
     "pressure_valve",
     "reference",
+    "sampled_stability",
     "smc_controller",
     "stribeck_friction",
     "stribeck_level",

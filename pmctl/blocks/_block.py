@@ -12,13 +12,20 @@ the same message as a bad keyword at build time.
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
 
-__all__ = ["BlockInfo", "Bound", "check_params", "first_line", "make_block", "subsystems"]
+__all__ = ["DISCRETISATIONS", "BlockInfo", "Bound", "check_params", "first_line", "hold_factors",
+           "make_block", "subsystems"]
+
+#: How a sampled engine steps a digital block's states from one sample to the next:
+#: ``"zoh"`` exactly for inputs held over the period (for states with a ``hold_rate``),
+#: ``"euler"`` by one forward-Euler step.
+DISCRETISATIONS = ("zoh", "euler")
 
 
 @dataclass(frozen=True)
@@ -102,6 +109,12 @@ class BlockInfo:
         ``"law"`` (the factory, e.g. ``"pbc_controller"``) and its structural
         keywords (``"damping"``, ``"feedforward"``, ``"derivative"``); what a
         code generator needs besides the parameters.
+    hold_rate : callable or None
+        ``hold_rate(local_params) -> list`` gives, per state, the rate a [1/s]
+        of a state equation dz/dt = -a z + b that is linear in the block's own
+        state while its inputs are held. A sampled engine then steps that
+        state exactly (zero-order hold) when ``options["discretisation"]`` is
+        ``"zoh"``: see :func:`hold_factors`.
     """
 
     name: str
@@ -113,6 +126,7 @@ class BlockInfo:
     elementwise: bool = True
     gains: tuple = ()
     options: Mapping[str, object] = field(default_factory=dict)
+    hold_rate: Callable[[Mapping[str, float]], list] | None = None
 
     def __post_init__(self):
         unknown = [g for g in self.gains if g not in self.bounds]
@@ -143,6 +157,55 @@ class BlockInfo:
         if self.relations is not None:
             self.relations(local)
         return local
+
+
+def _phi(h):
+    """(1 - exp(-h)) / h for h >= 0 (1 at h = 0), with math.expm1 as C's expm1 computes it."""
+    return -math.expm1(-h) / h if h > 0.0 else 1.0
+
+
+_PHI = np.frompyfunc(_phi, 1, 1)
+
+
+def hold_factors(info, local, Ts):
+    r"""Per state, the factor phi of the sampled step z_k+1 = z_k + Ts phi dz/dt(t_k).
+
+    Parameters
+    ----------
+    info : BlockInfo
+        The block's description.
+    local : mapping
+        The block's own parameters (scalars, or arrays of members).
+    Ts : float
+        Sample period [s].
+
+    Returns
+    -------
+    list or None
+        None for forward Euler (every factor 1): a block without a
+        ``hold_rate``, or one built with ``discretisation="euler"``. Else one
+        factor per state with rate a, :math:`\varphi = (1 - e^{-a T_s}) / (a T_s)`. For
+        dz/dt = -a z + b with b held, :math:`z_k + T_s \varphi \dot z_k =
+        e^{-a T_s} z_k + (1 - e^{-a T_s}) b / a`: the exact solution, whose
+        pole exp(-a Ts) lies inside the unit circle for every Ts > 0 (forward
+        Euler's 1 - a Ts leaves it for Ts > 2 / a).
+
+    Examples
+    --------
+    >>> from pmctl import ndo
+    >>> observer = ndo(c2=600.0, M=3.0)
+    >>> info = observer.pmctl_block
+    >>> [round(float(f), 6) for f in hold_factors(info, info.local(observer.params), 0.01)]
+    [0.432332]
+    """
+    if info.hold_rate is None or info.options.get("discretisation", "euler") == "euler":
+        return None
+    factors = []
+    for a in info.hold_rate(local):
+        h = Ts * a
+        factors.append(_phi(float(h)) if np.ndim(h) == 0
+                       else _PHI(np.asarray(h, dtype=float)).astype(float))
+    return factors
 
 
 def make_block(updfcn, outfcn, *, info: BlockInfo, defaults: Mapping[str, float],

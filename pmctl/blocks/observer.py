@@ -7,7 +7,7 @@ import numpy as np
 from .._vector import rows
 from ..model.coefficients import resolve_coefficients
 from ..model.laws import net_muscle_force
-from ._block import BlockInfo, Bound, make_block
+from ._block import DISCRETISATIONS, BlockInfo, Bound, make_block
 from ._checks import check_damping
 from .plant import BLEND_BOUND, COEFFICIENT_BOUNDS, GRAVITY_BOUND, MASS_BOUND, coefficient_relations
 
@@ -20,7 +20,7 @@ def _errors(x, v, x_ref, v_ref):
 
 
 def ndo(coeffs="C", *, M=3.0, g=9.81, c1=1.0, c2=600.0, damping="velocity", v_blend=1e-3,
-        name="ndo"):
+        discretisation="euler", name="ndo"):
     r"""Nonlinear disturbance observer (eq. 45-50) as a python-control block.
 
     Parameters
@@ -42,6 +42,19 @@ def ndo(coeffs="C", *, M=3.0, g=9.81, c1=1.0, c2=600.0, damping="velocity", v_bl
         Inflation/deflation rule of the nominal model (see :mod:`pmctl.model.laws`).
     v_blend : float, default 1e-3
         Velocity scale of the nominal damping blend [m/s], > 0.
+    discretisation : {"euler", "zoh"}, default "euler"
+        How a sampled loop (:func:`~pmctl.simulate_sampled`, the generated C
+        code) steps z from one sample to the next. For held inputs dz/dt =
+        -(c2 / M) z + b is linear in z, and ``"zoh"`` steps it exactly: the
+        observer's own pole exp(-c2 Ts / M) is inside the unit circle for
+        every Ts. ``"euler"`` is one forward-Euler step, pole 1 - c2 Ts / M,
+        which is -1 for the defaults at Ts = 10 ms. In the closed loop the
+        difference is not the observer's pole alone: the PBCNDO loop with the
+        default gains has a mode near -1 at Ts = 10 ms either way (spectral
+        radius of the linearised loop 1.10 with ``"zoh"``, 1.0008 with
+        ``"euler"``, :func:`~pmctl.blocks.stability.sampled_stability`); it is
+        stable up to 9.5 ms with ``"zoh"`` and 9.9 ms with ``"euler"``. At 5 ms
+        and below both are stable. A continuous simulation ignores it.
     name : str, default "ndo"
         Block name; parameters are ``"<name>.c2"``, ``"<name>.M"``, ...
 
@@ -83,6 +96,9 @@ def ndo(coeffs="C", *, M=3.0, g=9.81, c1=1.0, c2=600.0, damping="velocity", v_bl
     5.0
     """
     check_damping(damping)
+    if discretisation not in DISCRETISATIONS:
+        raise ValueError(f"discretisation must be one of {', '.join(map(repr, DISCRETISATIONS))}"
+                         f", got {discretisation!r}")
     defaults = {**resolve_coefficients(coeffs), "M": M, "g": g, "c1": c1, "c2": c2,
                 "v_blend": v_blend}
 
@@ -100,7 +116,8 @@ def ndo(coeffs="C", *, M=3.0, g=9.81, c1=1.0, c2=600.0, damping="velocity", v_bl
         relations=coefficient_relations,
         rest_state=rest_state,
         gains=("c2",),
-        options={"law": "ndo", "damping": damping},
+        options={"law": "ndo", "damping": damping, "discretisation": discretisation},
+        hold_rate=lambda local: [local["c2"] / local["M"]],
         feedthrough=("x", "v", "x_ref", "v_ref"),
     )
 

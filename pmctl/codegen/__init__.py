@@ -14,12 +14,21 @@ loop structure; :func:`pmctl.simulate_sampled` and
 :func:`~pmctl.sim.sampled.simulate_sampled_batch` run on it where they can.
 """
 
-from .compiler import STATUS, CompiledController, CompilerError, StepResult, build, find_compiler
+from .compiler import (
+    CAUSES,
+    STATUS,
+    CompiledController,
+    CompilerError,
+    StepResult,
+    build,
+    find_compiler,
+)
 from .continuous import CompiledContinuousPart, UnsupportedPart, compile_continuous
 from .fmu import export_fmu
 from .generate import REALS, GeneratedCode, generate_c
 
 __all__ = [
+    "CAUSES",
     "REALS",
     "STATUS",
     "CompiledContinuousPart",

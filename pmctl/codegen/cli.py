@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import sys
+import warnings
 from pathlib import Path
 
 from .._cli import fail
 from ..blocks.loops import CONTROLLERS, controller_blocks
+from ..blocks.observer import ndo
+from ..blocks.stability import SamplingMarginWarning
 from ..model.files import coefficients_argument
 
 __all__ = ["register"]
@@ -34,6 +38,12 @@ def register(commands):
     parser.add_argument("--c2", type=float, default=None,
                         help="observer gain c2 [N s/m] (default 600; pbcndo only)")
     parser.add_argument("--Ts", type=float, default=0.01, help="sample period [s] (default 0.01)")
+    parser.add_argument("--discretisation", choices=("euler", "zoh"), default="euler",
+                        help="observer step between samples: forward Euler (default) or exact "
+                             "for held inputs (zoh)")
+    parser.add_argument("--check-stability", action="store_true",
+                        help="refuse a Ts at which the loop linearised along the reference is "
+                             "unstable (exit 2), warn near the limit")
     parser.add_argument("--float", action="store_true",
                         help="single-precision arithmetic (default double)")
     parser.add_argument("--fmu", action="store_true", help="also write <prefix>.fmu")
@@ -64,6 +74,9 @@ def run(args):
         controller, observer = controller_blocks(args.controller,
                                                  coefficients_argument(args.coeffs),
                                                  M=args.mass)
+        if observer is not None and args.discretisation != "euler":
+            observer = ndo(coefficients_argument(args.coeffs), M=args.mass,
+                           discretisation=args.discretisation)
         params = {}
         if args.eta_gain is not None:
             if "eta_gain" not in controller.pmctl_block.bounds:
@@ -75,9 +88,13 @@ def run(args):
                 raise ValueError(f"--c2 is the observer's gain; controller {args.controller!r} "
                                  "has no observer (use pbcndo)")
             params[f"{observer.name}.c2"] = args.c2
-        code = generate_c(controller, observer, Ts=args.Ts, prefix=args.prefix,
-                          real="float" if args.float else "double", out_dir=args.out,
-                          params=params)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", SamplingMarginWarning)
+            code = generate_c(controller, observer, Ts=args.Ts, prefix=args.prefix,
+                              real="float" if args.float else "double", out_dir=args.out,
+                              params=params, check_stability=args.check_stability)
+        for warning in caught:
+            print(f"pmctl: warning: {warning.message}", file=sys.stderr)
         written = [code.header, code.source, code.manifest]
         if args.fmu:
             written.append(export_fmu(code, Path(args.out) / f"{args.prefix}.fmu"))

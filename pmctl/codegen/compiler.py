@@ -12,9 +12,11 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
+from ..blocks.safety import CAUSES as _SAFETY_CAUSES
+from ..blocks.safety import STATUS as _SAFETY_STATUS
 from .generate import GeneratedCode
 
-__all__ = ["CORTEX_M4F_FLAGS", "FLAGS", "STATUS", "CompiledController", "CompilerError",
+__all__ = ["CAUSES", "CORTEX_M4F_FLAGS", "FLAGS", "STATUS", "CompiledController", "CompilerError",
            "StepResult", "build", "compile_c", "find_compiler"]
 
 #: Flags of every build: C99, every warning an error, and no floating-point contraction
@@ -28,12 +30,10 @@ CORTEX_M4F_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-
                     "-Wdouble-promotion", "-Wconversion")
 
 #: Meaning of the status codes returned by ``<prefix>_step``.
-STATUS = {
-    0: "ok",
-    1: "control-law denominator H1 = F1 - B1 v - K1 x <= 0 N/Pa: last pressure held",
-    2: "an input is not finite: last outputs held, states kept",
-    3: "spring lines parallel but distinct (Km1 = Kn1, Km0 != Kn0): last pressure held",
-}
+STATUS = {code: what for code, (_, what) in _SAFETY_STATUS.items()}
+
+#: Cause code of the last sample that was not OK (``state["cause"]``) -> meaning.
+CAUSES = {code: what for code, (_, what) in _SAFETY_CAUSES.items()}
 
 class StepResult(NamedTuple):
     """What ``CompiledController.step`` returns.
@@ -53,6 +53,9 @@ class StepResult(NamedTuple):
     d_hat: float | None
 
 _INPUTS = ("x", "v", "x_ref", "v_ref", "a_ref")
+
+#: Integer members of the C state, after the real ones.
+_COUNTERS = ("held", "mode", "cause")
 
 
 class CompilerError(RuntimeError):
@@ -201,18 +204,19 @@ class CompiledController:
         self.code, self.library = code, Path(library)
         real = ctypes.c_double if code.real == "double" else ctypes.c_float
         self._real = real
+        groups = dict.fromkeys(k.partition(".")[0] for k in code.params if "." in k)
         blocks = {b: _structure(f"{b}_params", [(k.partition(".")[2], real)
                                                 for k in code.params if k.startswith(f"{b}.")])
-                  for b in code.blocks}
-        self._Params = _structure("params", [("Ts", real)] + [(b, blocks[b])
-                                                              for b in code.blocks])
+                  for b in groups}
+        self._Params = _structure("params", [("Ts", real)] + [(b, blocks[b]) for b in groups])
         stateful = {}
         for key in code.states:
             stateful.setdefault(key.partition(".")[0], []).append((key.partition(".")[2], real))
         self._State = _structure("state", [(b, _structure(f"{b}_state", f))
                                            for b, f in stateful.items()]
                                  + [("P", real)] + ([("d_hat", real)]
-                                                    if "d_hat" in code.outputs else []))
+                                                    if "d_hat" in code.outputs else [])
+                                 + [("x_last", real)] + [(k, ctypes.c_int) for k in _COUNTERS])
         self._Inputs = _structure("inputs", [(k, real) for k in _INPUTS])
         self._Outputs = _structure("outputs", [(k, real) for k in code.outputs])
         lib = ctypes.CDLL(str(self.library))
@@ -221,8 +225,8 @@ class CompiledController:
         P = ctypes.POINTER
         for name, args, res in (
                 ("default_params", [P(self._Params)], None),
-                ("init", [P(self._State), P(self._Params), P(self._Inputs)], None),
-                ("reset", [P(self._State)], None),
+                ("init", [P(self._State), P(self._Params), P(self._Inputs)], ctypes.c_int),
+                ("reset", [P(self._State), P(self._Params), P(self._Inputs)], ctypes.c_int),
                 ("step", [P(self._State), P(self._Params), P(self._Inputs), P(self._Outputs)],
                  ctypes.c_int)):
             function = getattr(lib, f"{p}_{name}")
@@ -254,9 +258,15 @@ class CompiledController:
 
     @property
     def state(self):
-        """Current state, ``{"<block>.<label>": ..., "P": ...}`` (and ``"d_hat"``)."""
-        keys = [*self.code.states, "P", *(["d_hat"] if "d_hat" in self.code.outputs else [])]
-        return {key: _get(self._state, key) for key in keys}
+        """Current state, ``{"<block>.<label>": ..., "P": ...}`` (and ``"d_hat"``).
+
+        Also ``"x_last"`` [m] (the last accepted contraction), and the counters
+        ``"held"``, ``"mode"`` and ``"cause"`` (ints: see :data:`STATUS`, :data:`CAUSES`).
+        """
+        keys = [*self.code.states, "P", *(["d_hat"] if "d_hat" in self.code.outputs else []),
+                "x_last"]
+        return {**{key: _get(self._state, key) for key in keys},
+                **{key: int(getattr(self._state, key)) for key in _COUNTERS}}
 
     def set_state(self, values):
         """Change the state.
@@ -280,13 +290,31 @@ class CompiledController:
         ----------
         x, v, x_ref, v_ref, a_ref : float
             Measured contraction [m] and velocity [m/s], reference [m, m/s, m/s^2].
-        """
-        self._init(ctypes.byref(self._state), ctypes.byref(self._params),
-                   self._inputs(x, v, x_ref, v_ref, a_ref))
 
-    def reset(self):
-        """Call ``<prefix>_reset``: every state 0."""
-        self._reset(ctypes.byref(self._state))
+        Returns
+        -------
+        int
+            0 (OK), 3 (BAD_PARAMS: a parameter out of range) or 2 (FAULT: the
+            start is not finite or not plausible); see :data:`STATUS`.
+        """
+        return int(self._init(ctypes.byref(self._state), ctypes.byref(self._params),
+                              self._inputs(x, v, x_ref, v_ref, a_ref)))
+
+    def reset(self, x, v, x_ref, v_ref, a_ref=0.0):
+        """Call ``<prefix>_reset``: the rest state of :meth:`init` (clears a fault).
+
+        Parameters
+        ----------
+        x, v, x_ref, v_ref, a_ref : float
+            As for :meth:`init`.
+
+        Returns
+        -------
+        int
+            As :meth:`init`.
+        """
+        return int(self._reset(ctypes.byref(self._state), ctypes.byref(self._params),
+                               self._inputs(x, v, x_ref, v_ref, a_ref)))
 
     def step(self, x, v, x_ref, v_ref, a_ref=0.0):
         """Call ``<prefix>_step`` once.

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
+from ..blocks.safety import STATUS
 from .compiler import compile_c
 from .generate import GeneratedCode, _template
 
@@ -130,6 +131,24 @@ def _accessors(code, rows):
     return "".join(get), "".join(put)
 
 
+def _limits(code, key, start):
+    """min, max and nominal of a parameter from its block's bound (open ends: the next number)."""
+    if key not in code.bounds:
+        return {}
+    lower, lower_open, upper, upper_open = code.bounds[key]
+    kind = np.float64 if code.real == "double" else np.float32
+    out = {}
+    if lower is not None:
+        value = kind(lower)
+        out["min"] = repr(float(np.nextafter(value, kind(np.inf)) if lower_open else value))
+    if upper is not None:
+        value = kind(upper)
+        out["max"] = repr(float(np.nextafter(value, kind(-np.inf)) if upper_open else value))
+    if start and float(start) != 0.0:
+        out["nominal"] = repr(abs(float(start)))
+    return out
+
+
 def _model_description(code, rows, guid, sources):
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": code.prefix, "guid": guid,
@@ -162,13 +181,15 @@ def _model_description(code, rows, guid, sources):
         if initial:
             attrs["initial"] = initial
         var = ET.SubElement(variables, "ScalarVariable", attrs)
-        ET.SubElement(var, "Real", {"unit": unit, **({"start": start} if start else {})})
+        limits = _limits(code, name, start) if kind == "parameter" else {}
+        ET.SubElement(var, "Real", {**({"unit": unit} if unit else {}), **limits,
+                                    **({"start": start} if start else {})})
         if kind == "output":
             outputs.append(vr + 1)
     status = ET.SubElement(variables, "ScalarVariable", {
         "name": "status", "valueReference": "0",
-        "description": "status code of the last step (0: ok, 1: H1 <= 0, 2: input not "
-                       "finite, 3: parallel spring lines; the last pressure is held)",
+        "description": "status code of the last step: " + "; ".join(
+            f"{code}: {name} ({what})" for code, (name, what) in STATUS.items()),
         "causality": "output", "variability": "discrete", "initial": "calculated"})
     ET.SubElement(status, "Integer")
     outputs.append(len(rows) + 1)

@@ -17,7 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
+from ..blocks._block import Bound
 from ..blocks._checks import check_positive
+from ..blocks.safety import CAUSES, SAFETY_BOUNDS, STATUS, safety_limits
+from ..blocks.stability import check_sampled_stability
 from ..model.coefficients import COEFFICIENT_KEYS, COEFFICIENT_UNITS
 from ..model.laws import pressure_for_net_force
 from .blocks import controller_parts
@@ -36,6 +39,9 @@ _C_KEYWORDS = frozenset((
     "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
     "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef",
     "union", "unsigned", "void", "volatile", "while"))
+
+#: Valid range of the sample period, as the C init checks it.
+_TS_BOUND = Bound("sample period Ts", "s", lower=0.0, lower_open=True)
 
 #: Meaning and unit of each state a generated controller keeps, by block law and label.
 _STATES = {
@@ -72,6 +78,10 @@ class GeneratedCode:
         ``("P",)`` or ``("P", "d_hat")``.
     options : dict
         Build-time choices of each block (damping rule, ...), by block name.
+    bounds : dict
+        Valid range of every parameter, ``{key: [lower, lower_open, upper,
+        upper_open]}`` (None for no limit), as the Python blocks and the C
+        ``init`` check it.
     """
 
     directory: Path
@@ -85,6 +95,7 @@ class GeneratedCode:
     states: tuple = ()
     outputs: tuple = ("P",)
     options: dict = field(default_factory=dict, repr=False)
+    bounds: dict = field(default_factory=dict, repr=False)
 
     @property
     def Ts(self) -> float:
@@ -110,7 +121,7 @@ class GeneratedCode:
         """The description as JSON (what ``<prefix>.json`` holds)."""
         fields = {k: getattr(self, k) for k in ("prefix", "real", "law", "blocks", "params",
                                                 "units", "descriptions", "states", "outputs",
-                                                "options")}
+                                                "options", "bounds")}
         return json.dumps({"format": "pmctl.codegen", "version": 1, "pmctl": __version__,
                            **fields}, indent=1)
 
@@ -179,7 +190,7 @@ def _member(prefix, name, unit, text, width):
 
 
 def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="double",
-               out_dir, params=None):
+               out_dir, params=None, safety=None, check_stability=False):
     r"""Write C99 code of a controller (and its observer) as :mod:`pmctl.sim.sampled` runs them.
 
     Parameters
@@ -201,6 +212,16 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
         (created if missing).
     params : mapping, optional
         Overrides of the blocks' parameters, keyed ``"<block>.<name>"``.
+    safety : mapping, optional
+        Supervision limits (:func:`pmctl.blocks.safety.safety_limits`: contraction
+        range, speed bound, largest change per sample, rejected samples before a
+        fault, safe pressure); they become the parameters ``"safety.<name>"``.
+    check_stability : bool, default False
+        First refuse (ValueError naming Ts, the spectral radius and the largest
+        stable Ts) a Ts at which the loop, linearised along the reference, is
+        unstable, and warn within a factor 2 of it
+        (:func:`pmctl.blocks.stability.check_sampled_stability`; a controller
+        block is checked on the nominal plant of its own model).
 
     Returns
     -------
@@ -243,6 +264,8 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
     _identifier("prefix", prefix)
     Ts = check_positive("sample period Ts", Ts, "s")
     parts = controller_parts(controller, observer, params)
+    if check_stability:
+        check_sampled_stability(controller, observer, Ts=Ts, params=params)
     for part in parts:
         _identifier("block name", part.name)
     values = {"Ts": Ts}
@@ -252,6 +275,12 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
             key = f"{part.name}.{local}"
             values[key] = value
             units[key], descriptions[key] = _describe(part.info, local)
+    limits = safety_limits(Ts, parts[0].local["P_min"], parts[0].local["P_max"],
+                           **dict(safety or {}))
+    for local, value in limits.items():
+        key = f"safety.{local}"
+        values[key] = value
+        units[key], descriptions[key] = SAFETY_BOUNDS[local].unit, SAFETY_BOUNDS[local].what
     states = []
     for part in parts:
         for label in part.block.state_labels:
@@ -265,7 +294,9 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
         blocks=tuple(p.name for p in parts), params=values, units=units,
         descriptions=descriptions, states=tuple(states),
         outputs=("P", "d_hat") if law == "pbcndo" else ("P",),
-        options={p.name: dict(p.info.options) for p in parts})
+        options={p.name: dict(p.info.options) for p in parts},
+        bounds={key: [b.lower, b.lower_open, b.upper, b.upper_open]
+                for key, b in _bounds(values, parts).items()})
     header, source = _render(code, parts)
     code.directory.mkdir(parents=True, exist_ok=True)
     code.header.write_text(header)
@@ -276,8 +307,65 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
 
 def _literals(real):
     lit = {name: _literal(v, real) for name, v in (("zero", 0.0), ("half", 0.5), ("one", 1.0))}
-    return {**lit, "tanh": "tanh" if real == "double" else "tanhf",
+    suffix = "" if real == "double" else "f"
+    return {**lit, **{name: name + suffix for name in ("tanh", "fabs", "expm1")},
             "huge": "HUGE_VAL" if real == "double" else "HUGE_VALF"}
+
+
+def _bound_test(lvalue, bound, real):
+    """C test that ``lvalue`` lies in ``bound`` (finite, and the bound's limits)."""
+    tests = [f"isfinite({lvalue})"]
+    if bound.lower is not None:
+        tests.append(f"{lvalue} {'>' if bound.lower_open else '>='} "
+                     f"{_literal(bound.lower, real)}")
+    if bound.upper is not None:
+        tests.append(f"{lvalue} {'<' if bound.upper_open else '<='} "
+                     f"{_literal(bound.upper, real)}")
+    return " && ".join(tests)
+
+
+def _bounds(keys, parts):
+    """The :class:`Bound` of every parameter key, from the Python blocks and the safety limits."""
+    bounds = {"Ts": _TS_BOUND, **{f"safety.{k}": b for k, b in SAFETY_BOUNDS.items()}}
+    for part in parts:
+        bounds.update({f"{part.name}.{k}": part.info.bounds[k] for k in part.local})
+    return {key: bounds[key] for key in keys}
+
+
+def _params_valid(code, parts, lit):
+    """Body of ``<prefix>_params_valid``: every bound, then the relations, of the Python blocks."""
+    bounds = _bounds(code.params, parts)
+    tests = [(_bound_test(f"params->{key}", bounds[key], code.real), f"{key}: "
+              f"{bounds[key].describe()}") for key in code.params]
+    ctrl = parts[0].name
+    for part in parts:
+        b = f"params->{part.name}"
+        if "Km0" in part.local:
+            tests.append((f"!({b}.Kn1 - {b}.Km1 == {lit['zero']} && {b}.Km0 - {b}.Kn0 != "
+                          f"{lit['zero']})", f"{part.name}: spring lines that meet"))
+        if "P_min" in part.local:
+            tests.append((f"{b}.P_max > {b}.P_min", f"{part.name}: P_max > P_min"))
+    s = "params->safety"
+    tests += [(f"{s}.x_min < {s}.x_max", "safety: x_min < x_max"),
+              # held_max is in [1, 1e6] here, so the conversion to int is defined
+              (f"({code.real})(int){s}.held_max == {s}.held_max", "safety: held_max whole"),
+              (f"{s}.P_safe >= params->{ctrl}.P_min && {s}.P_safe <= params->{ctrl}.P_max",
+               "safety: P_safe in [P_min, P_max]")]
+    # one test per line: a NaN fails every comparison, so each test is written to pass
+    # only for a valid value
+    return "".join(f"    if (!({test})) {{\n        return 0; /* {what} */\n    }}\n"
+                   for test, what in tests) + "    return 1;\n"
+
+
+_HOLD = """
+/* The factor phi = (1 - exp(-h)) / h, h = Ts c2 / M, of ${block}'s exact step for held
+ * inputs, z_k+1 = z_k + Ts phi dz/dt (pmctl.blocks._block.hold_factors): pole exp(-h). */
+static real ${fn}_hold(const ${ptype} *p, real Ts)
+{
+    real h = Ts * (p->c2 / p->M);
+    return (h > ${zero}) ? -${expm1}(-h) / h : ${one};
+}
+"""
 
 
 def _weight(part, lit, real):
@@ -318,27 +406,50 @@ def _render(code, parts):
         else:
             functions.append(_template("pbc.c" if part.law == "pbc_controller"
                                        else "ndo.c").substitute(local))
+            if part.law == "ndo" and part.info.options["discretisation"] == "zoh":
+                functions.append(string.Template(_HOLD).substitute(local))
     ctrl = parts[0].name
     obs = parts[1].name if len(parts) == 2 else ""
     filtered = code.law == "pid" and parts[0].info.options["derivative"] == "filtered"
+    zoh = obs and parts[1].info.options["discretisation"] == "zoh"
+    finite = ["isfinite(state->P)"] + (["isfinite(state->d_hat)"] if obs else []) + [
+        f"isfinite(state->{key})" for key in code.states]
     api = {**common, "ctrl": ctrl, "obs": obs, "ctrl_fn": f"{p}_{ctrl}",
+           "obs_step": (f"params->Ts * {p}_{obs}_hold(o, params->Ts)" if zoh
+                        else "params->Ts"),
+           "rest_indent": " " * len(f"static void {p}_rest("),
+           "update_indent": " " * len(f"static int {p}_update("),
+           "zero_filter": f"    state->{ctrl}.f = {lit['zero']};\n" if filtered else "",
            "obs_fn": f"{p}_{obs}", "ctrl_ptype": f"{p}_{ctrl}_params",
            "obs_ptype": f"{p}_{obs}_params",
-           "init_indent": " " * len(f"void {p}_init("),
+           "init_indent": " " * len(f"int {p}_init("),
+           "reset_indent": " " * len(f"int {p}_reset("),
+           "latch_indent": " " * len(f"static int {p}_latch("),
+           "states_finite": " && ".join(finite),
+           "copy_outputs": "        out->P = state->P;\n" + (
+               "        out->d_hat = state->d_hat;\n" if obs else ""),
+           "zero_estimate": "    state->d_hat = " + lit["zero"] + ";\n" if obs else "",
            "step_indent": " " * len(f"int {p}_step("),
            "init_filter": (f"    state->{ctrl}.f = start->x_ref - start->x;\n"
                            if filtered else ""),
-           "reset_filter": f"    state->{ctrl}.f = {lit['zero']};\n" if filtered else "",
-           "step_filter": (f"    state->{ctrl}.f = state->{ctrl}.f + params->Ts * rate;\n"
+           "step_filter": (f"    next->{ctrl}.f = state->{ctrl}.f + params->Ts * rate;\n"
                            if filtered else "")}
     defaults = "".join(f"    params->{key} = {_literal(value, real)};\n"
                        for key, value in code.params.items())
     text = {**api, **_documentation(code, parts), "version": __version__,
             "blocks": ", ".join(f'"{n}"' for n in code.blocks), "Ts": f"{code.Ts:g}",
             "real": real, "guard": f"{p.upper()}_H"}
+    width = max(len(v[0]) for v in (*STATUS.values(), *CAUSES.values())) + 7 + len(p)
+    text["status_defines"] = "".join(
+        f"/* {what} */\n#define {f'{p.upper()}_{name}':<{width}} {code}\n"
+        for code, (name, what) in STATUS.items())
+    text["cause_defines"] = "".join(
+        f"#define {f'{p.upper()}_CAUSE_{name}':<{width}} {code} /* {what} */\n"
+        for code, (name, what) in CAUSES.items())
     header = _template("controller.h").substitute(text)
     source = _template("controller.c").substitute(
         text, functions="".join(functions), defaults=defaults,
+        params_valid=_params_valid(code, parts, lit),
         api=_template(f"api_{code.law}.c").substitute(api))
     return header, source
 
@@ -356,6 +467,14 @@ def _documentation(code, parts):
                        f'{", " + options if options else ""}). */\n'
                        f"typedef struct {{\n{rows}}} {p}_{part.name}_params;\n\n")
         members.append(f"    {p}_{part.name}_params {part.name};\n")
+    keys = [k for k in code.params if k.startswith("safety.")]
+    width = max(len(k.partition(".")[2]) for k in keys)
+    rows = "".join(_member(p, k.partition(".")[2], code.units[k] or "-", code.descriptions[k],
+                           width) for k in keys)
+    structs.append("/* What a sample must satisfy to be used, and what a fault commands\n"
+                   " * (pmctl.blocks.safety). */\n"
+                   f"typedef struct {{\n{rows}}} {p}_safety_params;\n\n")
+    members.append(f"    {p}_safety_params safety;\n")
     state_members = []
     for part in parts:
         keys = [k for k in code.states if k.startswith(f"{part.name}.")]
@@ -371,6 +490,9 @@ def _documentation(code, parts):
     if code.law == "pbcndo":
         state_members.append(_member(p, "d_hat", "N", "last disturbance estimate", 1))
         outputs.append(_member(p, "d_hat", "N", "disturbance estimate of the observer", 5))
+    step = ("exact step (zero-order hold, pole exp(-c2 Ts / M))"
+            if code.law == "pbcndo" and code.options[code.blocks[1]]["discretisation"] == "zoh"
+            else "forward-Euler step")
     titles = {"pbc": "passivity-based controller (eq. 38), sampled",
               "pbcndo": "passivity-based controller (eq. 38) with its disturbance observer "
                         "(eq. 45-50)",
@@ -381,10 +503,8 @@ def _documentation(code, parts):
                                             if len(code.states) == 2 else "")}
     step_doc = {"pbc": "the law's pressure from in.",
                 "pbcndo": "the observer's estimate, the law's pressure, then the\n * observer's "
-                          "forward-Euler step driven by the pressure applied (the held one\n * "
-                          "when the law cannot be applied).",
-                "pid": "the PID pressure, then the forward-Euler step of its states\n * (kept "
-                       "when the law cannot be applied)."}
+                          f"{step} to the next sample, driven by the pressure applied.",
+                "pid": "the PID pressure, then the forward-Euler step of its states."}
     return {"param_structs": "".join(structs), "param_members": "".join(members),
             "state_members": "".join(state_members), "output_members": "".join(outputs),
             "title": titles[code.law], "init_doc": init_doc[code.law],

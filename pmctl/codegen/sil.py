@@ -84,9 +84,10 @@ class CompiledPart:
     At sample k the step reads the inputs (x, v, x_ref, v_ref, a_ref) of the
     replaced blocks, the loop's entries of their states, and returns the
     pressure P [Pa] and the estimate d_hat [N] held over [t_k, t_k+1); its
-    forward-Euler step of the states is written back into the loop's state.
+    step of the states is written back into the loop's state.
     The response gets ``controller_inputs`` (structured array: ``time`` and the
-    C inputs) and ``controller_status`` (see :data:`~pmctl.codegen.STATUS`).
+    C inputs), ``controller_status`` (see :data:`~pmctl.codegen.STATUS`) and
+    ``controller_cause`` (:data:`~pmctl.codegen.CAUSES`) per sample.
     """
 
     def __init__(self, compiled, loop, Ts, params=None, *, sample_pass):
@@ -107,7 +108,7 @@ class CompiledPart:
         self._refs = [ctypes.byref(o) for o in (self._state, self._run_params, self._inputs,
                                                 self._out)]
         self._held = self._hold({"P": 0.0, "d_hat": 0.0})
-        self._read, self._status = [], []
+        self._read, self._status, self._cause = [], [], []
 
     def _hold(self, values):
         """Held outputs of the replaced blocks: P of the controller, d_hat of the observer."""
@@ -132,12 +133,13 @@ class CompiledPart:
         for block, label, where in self._slots:     # the digital states, as the loop holds them
             setattr(getattr(self._state, block), label, x[where])
         self._status.append(self.compiled._step(*self._refs))
+        self._cause.append(self._state.cause)
         self._held = self._hold({name: getattr(self._out, name)
                                  for name in self.compiled.code.outputs})
         return self._pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
 
     def advance(self, t, x, u_all, Ts):
-        """Write the forward-Euler step the C code made into the loop's state ``x``."""
+        """Write the step of the states the C code made into the loop's state ``x``."""
         for block, label, where in self._slots:
             x[where] = getattr(getattr(self._state, block), label)
 
@@ -147,4 +149,5 @@ class CompiledPart:
         resp.controller_inputs = np.array(
             self._read, dtype=[("time", float)] + [(k, float) for k in _MEASURED])
         resp.controller_status = np.array(self._status, dtype=int)
+        resp.controller_cause = np.array(self._cause, dtype=int)
         return resp

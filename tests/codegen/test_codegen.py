@@ -27,7 +27,9 @@ from pmctl import (
     rest_state,
     spring_breakpoint,
 )
-from pmctl.codegen import STATUS, CompilerError, GeneratedCode, build, generate_c
+from pmctl.blocks._block import hold_factors
+from pmctl.blocks.safety import safety_limits
+from pmctl.codegen import CAUSES, STATUS, CompilerError, GeneratedCode, build, generate_c
 from pmctl.codegen.compiler import CORTEX_M4F_FLAGS, FLAGS, compile_c
 
 TS = 0.01
@@ -81,7 +83,8 @@ def test_code_uses_only_math_h_no_globals_no_heap(real, tmp_path, compiler):  # 
     kinds = {line.split()[-1]: line.split()[-2] for line in symbols if line.strip()}
     # functions (T, t), read-only literals (r) and the math library only: no data, no bss
     assert set(kinds.values()) <= {"T", "t", "r", "U"}
-    assert {name for name, kind in kinds.items() if kind == "U"} <= {"tanh", "tanhf"}
+    assert {name for name, kind in kinds.items() if kind == "U"} <= {"tanh", "tanhf", "expm1",
+                                                                     "expm1f"}
     public = sorted(name for name, kind in kinds.items() if kind == "T")
     assert public == [f"{code.prefix}_{f}" for f in ("default_params", "init", "reset", "step")]
 
@@ -166,8 +169,8 @@ def test_float_code_builds_for_cortex_m4f_in_single_precision(name, tmp_path):
                              check=True).stdout.split("\n")
     undefined = {line.split()[-1] for line in symbols if line.split()[:1] == ["U"]}
     # no run-time helper of soft double arithmetic (__aeabi_dadd, ...): every operation is
-    # single precision on the FPU; tanhf is the only library function
-    assert undefined <= {"tanhf"}
+    # single precision on the FPU; tanhf and expm1f are the only library functions
+    assert undefined <= {"tanhf", "expm1f"}
     _text, data, bss = subprocess.run([_arm("size"), str(obj)], capture_output=True, text=True,
                                       check=True).stdout.splitlines()[1].split()[:3]
     assert (int(data), int(bss)) == (0, 0)                    # no globals
@@ -195,7 +198,10 @@ def test_float_code_has_float_literals_and_functions_only(tmp_path):
 def test_default_params_are_the_block_parameters(name, real, tmp_path, compiler):  # noqa: F811
     controller, observer = VARIANTS[name]()
     compiled = build(_generate(name, tmp_path, real))
-    expected = {"Ts": TS, **controller.params, **(observer.params if observer else {})}
+    limits = safety_limits(TS, controller.params[f"{controller.name}.P_min"],
+                           controller.params[f"{controller.name}.P_max"])
+    expected = {"Ts": TS, **controller.params, **(observer.params if observer else {}),
+                **{f"safety.{k}": v for k, v in limits.items()}}
     cast = float if real == "double" else (lambda v: float(np.float32(v)))
     assert compiled.params == {k: cast(v) for k, v in expected.items()}
 
@@ -221,16 +227,24 @@ def test_pbcndo_step_is_the_python_sample(name, tmp_path, compiler):  # noqa: F8
     compiled = build(_generate(name, tmp_path))
     rng = np.random.default_rng(1)
     pressures = []
+    info = observer.pmctl_block
+    phi = hold_factors(info, info.local(observer.params), TS)
+    # zero-order hold: phi = (1 - exp(-c2 Ts / M)) / (c2 Ts / M); forward Euler: phi = 1
+    c2_ts_m = TS * observer.params["ndo.c2"] / observer.params["ndo.M"]
+    assert (phi or [1.0])[0] == pytest.approx(
+        -math.expm1(-c2_ts_m) / c2_ts_m if info.options["discretisation"] == "zoh" else 1.0,
+        rel=1e-15)
     for x, v, x_ref, v_ref, a_ref in _inputs(rng, 300):
         z = rng.uniform(-40.0, 40.0)
-        compiled.set_state({"ndo.z": z, "P": 1.0})
+        compiled.set_state({"ndo.z": z, "P": 1.0, "x_last": x})
         result = compiled.step(x, v, x_ref, v_ref, a_ref)
         d_hat = observer.output(0.0, [z], [x, v, x_ref, v_ref, a_ref, 0.0])[0]
         P = pbc.output(0.0, [], [x, v, x_ref, v_ref, a_ref, d_hat])[0]
-        z_next = z + TS * observer.updfcn(0.0, [z], [x, v, x_ref, v_ref, a_ref, P],
-                                        observer.params)[0]
+        rate = observer.updfcn(0.0, [z], [x, v, x_ref, v_ref, a_ref, P], observer.params)[0]
+        z_next = z + (TS if phi is None else TS * phi[0]) * rate
         assert result == (0, P, d_hat)
-        assert compiled.state == {"ndo.z": z_next, "P": P, "d_hat": d_hat}
+        assert compiled.state == {"ndo.z": z_next, "P": P, "d_hat": d_hat, "x_last": x,
+                                  "held": 0, "mode": 0, "cause": 0}
         pressures.append(P)
     # both branches of the spring law (and the limits) were exercised
     p_star = spring_breakpoint(pbc.pmctl_block.local(pbc.params))
@@ -243,6 +257,7 @@ def test_pbc_step_is_the_python_block(name, tmp_path, compiler):  # noqa: F811
     pbc, _ = VARIANTS[name]()
     compiled = build(_generate(name, tmp_path))
     for x, v, x_ref, v_ref, a_ref in _inputs(np.random.default_rng(2), 200):
+        compiled.set_state({"x_last": x})
         result = compiled.step(x, v, x_ref, v_ref, a_ref)
         assert result == (0, pbc.output(0.0, [], [x, v, x_ref, v_ref, a_ref, 0.0])[0], None)
 
@@ -256,7 +271,8 @@ def test_pid_step_is_the_python_sample(name, tmp_path, compiler):  # noqa: F811
     clipped = 0
     for x, v, x_ref, v_ref, _ in _inputs(rng, 300):
         s = [rng.uniform(-2e-4, 2e-4), rng.uniform(-0.01, 0.01)][:len(labels)]
-        compiled.set_state({f"pid.{k}": value for k, value in zip(labels, s, strict=True)})
+        compiled.set_state({**{f"pid.{k}": value for k, value in zip(labels, s, strict=True)},
+                            "x_last": x})
         result = compiled.step(x, v, x_ref, v_ref, 0.0)
         P = pid.output(0.0, s, [x, v, x_ref, v_ref])[0]
         nxt = np.asarray(s) + TS * np.asarray(pid.updfcn(0.0, s, [x, v, x_ref, v_ref], pid.params))
@@ -268,9 +284,10 @@ def test_pid_step_is_the_python_sample(name, tmp_path, compiler):  # noqa: F811
 
 def test_h1_not_positive_is_a_python_error_and_a_c_status(tmp_path, compiler):  # noqa: F811
     pbc, observer = VARIANTS["pbcndo"]()
-    compiled = build(_generate("pbcndo", tmp_path))
+    compiled = build(_generate("pbcndo", tmp_path, safety={"dx_max": 1.0}))
     compiled.init(0.02, 0.0, 0.02, 0.0, 0.0)
     good = compiled.step(0.02, 0.0, 0.02, 0.0, 0.0)
+    before = compiled.state
     # far beyond the contraction where F1 - B1 v - Kn1 x changes sign (about 84 mm for C2)
     bad_in = [0.1, 0.0, 0.02, 0.0, 0.0]
     z = compiled.state["ndo.z"]
@@ -279,37 +296,40 @@ def test_h1_not_positive_is_a_python_error_and_a_c_status(tmp_path, compiler):  
         pbc.output(0.0, [], [*bad_in, d_hat])
     bad = compiled.step(*bad_in)
     assert bad.status == 1
-    assert STATUS[1].startswith("control-law denominator H1")
-    assert bad.P == good.P           # the last pressure is held ...
-    assert bad.d_hat == d_hat        # ... and the observer still runs, on the applied pressure
-    held = z + TS * observer.updfcn(0.0, [z], [*bad_in, good.P], observer.params)[0]
-    assert compiled.state["ndo.z"] == held
+    assert STATUS[1].startswith("sample rejected")
+    assert CAUSES[compiled.state["cause"]].startswith("the law is undefined")
+    assert (bad.P, bad.d_hat) == (good.P, good.d_hat)   # the last outputs are held ...
+    # ... and the observer does not integrate the sample
+    assert compiled.state == {**before, "held": 1, "cause": 6}
 
 
 def test_pid_feedforward_h1_error_and_status(tmp_path, compiler):  # noqa: F811
     pid, _ = VARIANTS["pid"]()
-    compiled = build(_generate("pid", tmp_path))
+    compiled = build(_generate("pid", tmp_path, safety={"dx_max": 1.0}))
+    compiled.init(0.02, 0.0, 0.02, 0.0)
     good = compiled.step(0.02, 0.0, 0.02, 0.0)
     before = compiled.state
     with pytest.raises(ValueError, match="H1"):
         pid.output(0.0, [0.0], [0.1, 0.0, 0.1, 0.0])
     bad = compiled.step(0.1, 0.0, 0.1, 0.0)
     assert (bad.status, bad.P) == (1, good.P)
-    assert compiled.state == before       # states kept
+    assert compiled.state == {**before, "held": 1, "cause": 6}      # states kept
 
 
-def test_non_finite_input_and_bad_parameters_hold_the_pressure(tmp_path, compiler):  # noqa: F811
-    compiled = build(_generate("pbcndo", tmp_path))
-    compiled.init(0.02, 0.0, 0.02, 0.0, 0.0)
+def test_non_finite_input_holds_and_bad_parameters_latch_the_safe_pressure(
+        tmp_path, compiler):  # noqa: F811
+    compiled = build(_generate("pbcndo", tmp_path, safety={"P_safe": 1e5}))
+    assert compiled.init(0.02, 0.0, 0.02, 0.0, 0.0) == 0
     good = compiled.step(0.02, 0.0, 0.02, 0.0, 0.0)
     state = compiled.state
-    for bad in (math.nan, math.inf):
-        assert compiled.step(bad, 0.0, 0.02, 0.0, 0.0) == (2, good.P, good.d_hat)
-        assert compiled.state == state
-    # two distinct parallel spring lines have no breakpoint
+    for held, bad in enumerate((math.nan, math.inf), start=1):
+        assert compiled.step(bad, 0.0, 0.02, 0.0, 0.0) == (1, good.P, good.d_hat)
+        assert compiled.state == {**state, "held": held, "cause": 1}
+    # two distinct parallel spring lines have no breakpoint: refused at the next step
     compiled.set_params({"pbc.Kn1": compiled.params["pbc.Km1"]})
-    assert compiled.step(0.02, 0.0, 0.02, 0.0, 0.0).status == 3
-    assert compiled.state["P"] == good.P
+    assert compiled.step(0.02, 0.0, 0.02, 0.0, 0.0) == (3, 1e5, 0.0)
+    assert (compiled.state["mode"], compiled.state["cause"]) == (3, 10)
+    assert compiled.init(0.02, 0.0, 0.02, 0.0, 0.0) == 3        # and by init
 
 
 @pytest.mark.parametrize("controller", ["pbcndo", "pid_filtered"])
@@ -323,9 +343,10 @@ def test_init_is_the_rest_state(controller, tmp_path, compiler):  # noqa: F811
     state = compiled.state
     for key in compiled.code.states:
         assert state[key] == x0[loop.state_labels.index(key.replace(".", "_"))]
-    assert state["P"] == 0.0
-    compiled.reset()
-    assert set(compiled.state.values()) == {0.0}
+    assert state["P"] == 0.0           # P_safe = P_min until the first accepted sample
+    compiled.step(0.0215, 0.004, x_ref, v_ref, a_ref)
+    assert compiled.reset(0.021, 0.004, x_ref, v_ref, a_ref) == 0
+    assert compiled.state == state
 
 
 def test_a_loop_gives_its_controller_and_observer(tmp_path):

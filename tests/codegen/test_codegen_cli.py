@@ -59,3 +59,27 @@ class _none:
 
     def __exit__(self, *exc):
         return False
+
+
+def test_an_unstable_sample_period_is_refused_before_anything_is_written(tmp_path, capsys):
+    # the forward-Euler observer's pole alone, 1 - c2 Ts / M, is -3 at Ts = 20 ms
+    out = tmp_path / "never"
+    assert main(["codegen", "--Ts", "0.02", "--check-stability", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith("pmctl: error: sample period Ts = 0.02 s is unstable")
+    assert "spectral radius" in err[0]
+    assert "largest stable Ts" in err[0]
+    assert not out.exists()
+
+
+def test_a_small_margin_is_a_one_line_warning_and_zoh_reaches_the_code(tmp_path, capsys):
+    out = tmp_path / "ctrl"
+    assert main(["codegen", "--Ts", "0.005", "--check-stability", "--discretisation", "zoh",
+                 "--out", str(out)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith("pmctl: warning: sample period Ts = 0.005 s")
+    manifest = json.loads((out / "pmctl_ctrl.json").read_text())
+    assert manifest["options"]["ndo"]["discretisation"] == "zoh"
+    assert "expm1(" in (out / "pmctl_ctrl.c").read_text()

@@ -15,7 +15,8 @@ from codegen_support import (
     sil_run,
 )
 
-from pmctl import signal
+from pmctl import controller_blocks, signal
+from pmctl.blocks.safety import SAFETY_BOUNDS
 from pmctl.codegen import export_fmu, generate_c
 from pmctl.codegen.fmu import si_exponents
 
@@ -49,10 +50,29 @@ def test_model_description_has_every_parameter_with_its_unit(build_dir, tmp_path
     variables = {v.name: v for v in md.modelVariables}
     assert md.coSimulation.modelIdentifier == code.prefix
     assert md.defaultExperiment.stepSize == "0.01"
+    blocks = {b.name: b.pmctl_block.bounds for b in controller_blocks("pbcndo", "C2")}
+    blocks["safety"] = SAFETY_BOUNDS
     for key, value in code.params.items():
         v = variables[key]
-        assert (v.causality, v.variability, v.unit) == ("parameter", "fixed", code.units[key])
+        assert (v.causality, v.variability, v.unit or "") == ("parameter", "fixed",
+                                                             code.units[key])
         assert float(v.start) == value
+        # min and max are the Python block's bounds (open ends: the next double inward)
+        group, _, local = key.rpartition(".")
+        bound = blocks[group][local] if group else None
+        if bound is not None and bound.lower is not None:
+            lower = float(v.min)
+            assert lower == (np.nextafter(bound.lower, np.inf) if bound.lower_open
+                             else bound.lower)
+        if bound is not None and bound.upper is not None:
+            assert float(v.max) == bound.upper
+        if group and bound.lower is None and bound.upper is None:
+            assert v.min is None
+            assert v.max is None
+    assert float(variables["Ts"].min) == np.nextafter(0.0, 1.0)
+    assert float(variables["ndo.c2"].min) > 0.0
+    assert variables["ndo.c2"].max is None
+    assert float(variables["safety.held_max"].max) == 1e6
     assert [v.name for v in md.modelVariables if v.causality == "input"] == [
         "x", "v", "x_ref", "v_ref", "a_ref"]
     assert [u.variable.name for u in md.outputs] == ["P", "d_hat", "status"]
@@ -124,18 +144,19 @@ def test_a_step_that_is_not_a_multiple_of_ts_is_refused(build_dir, tmp_path,
 
 
 
-@pytest.mark.parametrize(("Ts", "reason"), [
-    (0.0, "the parameter Ts must be a finite number > 0 s"),
-    (float("nan"), "the parameter Ts must be a finite number > 0 s"),
-    (-0.01, "the parameter Ts must be a finite number > 0 s"),
-    (1e-300, "a multiple of the parameter Ts, of 1 to 1e9 samples"),
+@pytest.mark.parametrize(("Ts", "call", "reason"), [
+    (0.0, "fmi2ExitInitializationMode", "a parameter is out of its range (BAD_PARAMS)"),
+    (float("nan"), "fmi2ExitInitializationMode", "a parameter is out of its range"),
+    (-0.01, "fmi2ExitInitializationMode", "a parameter is out of its range"),
+    (1e-300, "fmi2DoStep", "a multiple of the parameter Ts, of 1 to 1e9 samples"),
 ])
-def test_a_sample_period_that_cannot_work_is_refused_with_the_reason(Ts, reason, build_dir,
+def test_a_sample_period_that_cannot_work_is_refused_with_the_reason(Ts, call, reason, build_dir,
                                                                     tmp_path, fmpy):  # noqa: F811
-    # before the number of samples is converted to an integer (undefined for NaN or inf)
+    # init refuses a Ts out of its range; a valid but tiny one is refused by fmi2DoStep
+    # before the number of samples is converted to an integer (undefined beyond long)
     _, path = _fmu("pbc", "double", build_dir, tmp_path)
     messages = []
-    with pytest.raises(fmpy.fmi1.FMICallException, match="fmi2DoStep failed"):
+    with pytest.raises(fmpy.fmi1.FMICallException, match=f"{call} failed"):
         fmpy.simulate_fmu(str(path), stop_time=0.1, output_interval=0.01,
                           start_values={"Ts": Ts},
                           logger=lambda *args: messages.append(args[-1].decode()))

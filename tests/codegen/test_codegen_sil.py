@@ -83,8 +83,8 @@ def test_one_float_step_rounds_like_float(controller, build_dir, compiler):  # n
     labels = double.state_labels
     for k in range(double.time.size):
         reading = double.controller_inputs[k]
-        single.set_state({key: double.states[labels.index(key.replace(".", "_")), k]
-                          for key in single.code.states})
+        single.set_state({**{key: double.states[labels.index(key.replace(".", "_")), k]
+                            for key in single.code.states}, "x_last": reading["x"]})
         P = single.step(*(reading[key] for key in ("x", "v", "x_ref", "v_ref", "a_ref"))).P
         assert abs(P - signal(double, "P")[k]) <= FLOAT_STEP_BOUND
 

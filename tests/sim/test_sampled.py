@@ -1,5 +1,7 @@
 """Sampled-data control against exact discretisation and the paper law's sampling limit."""
 
+import math
+
 import control as ct
 import numpy as np
 import pytest
@@ -8,12 +10,14 @@ from pmctl import (
     closed_loop,
     friction,
     muscle_plant,
+    ndo,
     pbc_controller,
     reference,
     rest_state,
     simulate,
 )
 from pmctl import signal as sig
+from pmctl.blocks._block import hold_factors
 from pmctl.sim.sampled import position_sensor, simulate_sampled
 
 A = np.array([[0.0, 1.0], [-2.0, -0.5]])
@@ -119,3 +123,23 @@ def test_loop_with_sensor_runs_and_uses_the_readings():
     assert np.max(np.abs(sig(coarse, "x") - sig(ideal, "x"))) > 1e-5
     with pytest.raises(ValueError, match="no block 'pump' to run digitally"):
         simulate_sampled(loop, T=0.1, digital=["pump"])
+
+
+def test_check_stability_refuses_an_unstable_sample_period():
+    # forward Euler at 20 ms: the observer's own pole 1 - c2 Ts / M = -3
+    with pytest.raises(ValueError, match=r"Ts = 0.02 s is unstable .* largest stable Ts"):
+        simulate_sampled(closed_loop("pbcndo"), T=0.1, Ts=0.02, check_stability=True)
+
+
+def test_the_exact_observer_step_is_the_closed_form_for_held_inputs():
+    """z_k+1 = exp(-a Ts) z_k + (1 - exp(-a Ts)) b / a for dz/dt = -a z + b, a = c2 / M."""
+    observer = ndo(discretisation="zoh", c2=600.0, M=3.0)
+    u = [0.021, 0.003, 0.02, 0.001, 0.0, 250e3]
+    z0, Ts = 4.0, 0.01
+    a = 600.0 / 3.0
+    rate0 = observer.updfcn(0.0, [z0], u, observer.params)[0]
+    b = rate0 + a * z0                                  # the held inputs' part
+    phi = hold_factors(observer.pmctl_block, observer.pmctl_block.local(observer.params), Ts)
+    step = z0 + Ts * phi[0] * rate0
+    assert step == pytest.approx(math.exp(-a * Ts) * z0 + (1 - math.exp(-a * Ts)) * b / a,
+                                 rel=1e-12)

@@ -1,30 +1,30 @@
 
-void ${prefix}_init(${prefix}_state *state, const ${prefix}_params *params,
-${init_indent}const ${prefix}_inputs *start)
-{
-    (void)start;
-    state->P = params->${ctrl}.P_min;
-}
-
-void ${prefix}_reset(${prefix}_state *state)
+/* Every state 0. */
+static void ${prefix}_zero(${prefix}_state *state)
 {
     state->P = ${zero};
+    state->x_last = ${zero};
 }
 
-int ${prefix}_step(${prefix}_state *state, const ${prefix}_params *params,
-${step_indent}const ${prefix}_inputs *in, ${prefix}_outputs *out)
+/* The PBC has no dynamic state. */
+static void ${prefix}_rest(${prefix}_state *state, const ${prefix}_params *params,
+${rest_indent}const ${prefix}_inputs *start)
 {
-    real P = state->P;
-    int status;
-    if (!${prefix}_finite(in)) {
-        out->P = state->P;
-        return ${PREFIX}_BAD_INPUT;
+    (void)state;
+    (void)params;
+    (void)start;
+}
+
+/* The law's pressure into next. Returns ${PREFIX}_CAUSE_LAW_UNDEFINED where the law is
+ * undefined (next untouched). */
+static int ${prefix}_update(const ${prefix}_params *params, const ${prefix}_state *state,
+${update_indent}const ${prefix}_inputs *in, ${prefix}_state *next)
+{
+    real P = ${zero};
+    (void)state;
+    if (${ctrl_fn}_law(&params->${ctrl}, in, ${zero}, &P) != ${PREFIX}_OK) {
+        return ${PREFIX}_CAUSE_LAW_UNDEFINED;
     }
-    status = ${ctrl_fn}_law(&params->${ctrl}, in, ${zero}, &P);
-    if (status != ${PREFIX}_OK) {
-        P = state->P;
-    }
-    state->P = P;
-    out->P = P;
-    return status;
+    next->P = P;
+    return ${PREFIX}_CAUSE_NONE;
 }

@@ -17,6 +17,8 @@ typedef double real;
 
 enum { ${PREFIX}_OK = 0, ${PREFIX}_BAD_PARAMS = 1, ${PREFIX}_STEP_TOO_SMALL = 2,
        ${PREFIX}_NOT_FINITE = 3 };
+/* what the shared muscle model returns for parallel, distinct spring lines */
+#define ${PREFIX}_LAW_SPRING ${PREFIX}_BAD_PARAMS
 
 #define NX ${nx}      /* continuous states */
 #define NY ${ny}      /* flat output vector of the loop, plus the zero of unwired inputs */

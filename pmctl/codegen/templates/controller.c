@@ -20,6 +20,10 @@
 
 typedef ${prefix}_real real;
 
+/* Private codes of the model and law functions (non-zero: the law is undefined here). */
+#define ${PREFIX}_LAW_H1 1     /* H1 = F1 - B1 v - K1 x <= 0 N/Pa */
+#define ${PREFIX}_LAW_SPRING 2 /* spring lines parallel but distinct (init refuses them) */
+
 static real ${prefix}_clip(real value, real low, real high)
 {
     /* min(max(value, low), high), as Python evaluates it */
@@ -27,13 +31,151 @@ static real ${prefix}_clip(real value, real low, real high)
     return (high < y) ? high : y;
 }
 
-static int ${prefix}_finite(const ${prefix}_inputs *in)
+/* Every parameter inside the range of its Python block (pmctl.blocks), and the
+ * relations between them. */
+static int ${prefix}_params_valid(const ${prefix}_params *params)
 {
-    return isfinite(in->x) && isfinite(in->v) && isfinite(in->x_ref) && isfinite(in->v_ref)
-           && isfinite(in->a_ref);
+${params_valid}}
+
+/* The pressure [Pa] of a fault: safety.P_safe, or P_min if P_safe is invalid, or 0 Pa if
+ * the pressure limits themselves are. */
+static real ${prefix}_safe_pressure(const ${prefix}_params *params)
+{
+    real low, high, safe;
+    if (!params) {
+        return ${zero};
+    }
+    low = params->${ctrl}.P_min;
+    high = params->${ctrl}.P_max;
+    safe = params->safety.P_safe;
+    if (!(isfinite(low) && isfinite(high) && low >= ${zero} && high > low)) {
+        return ${zero};
+    }
+    return (isfinite(safe) && safe >= low && safe <= high) ? safe : low;
+}
+
+/* Why the sample in is not plausible (${PREFIX}_CAUSE_NONE if it is). */
+static int ${prefix}_plausible(const ${prefix}_safety_params *s, const ${prefix}_state *state,
+                              const ${prefix}_inputs *in)
+{
+    if (!(isfinite(in->x) && isfinite(in->v) && isfinite(in->x_ref) && isfinite(in->v_ref)
+          && isfinite(in->a_ref))) {
+        return ${PREFIX}_CAUSE_INPUT_NOT_FINITE;
+    }
+    if (!(in->x >= s->x_min && in->x <= s->x_max)) {
+        return ${PREFIX}_CAUSE_X_RANGE;
+    }
+    if (!(${fabs}(in->v) <= s->v_max)) {
+        return ${PREFIX}_CAUSE_V_RANGE;
+    }
+    if (!(${fabs}(in->x - state->x_last) <= s->dx_max * ((real)state->held + ${one}))) {
+        return ${PREFIX}_CAUSE_X_JUMP;
+    }
+    if (!(in->x_ref >= s->x_min && in->x_ref <= s->x_max && ${fabs}(in->v_ref) <= s->v_max
+          && ${fabs}(in->a_ref) <= s->a_max)) {
+        return ${PREFIX}_CAUSE_REFERENCE;
+    }
+    return ${PREFIX}_CAUSE_NONE;
+}
+
+/* The state is one a step can have left: finite, the held pressure inside its limits. */
+static int ${prefix}_state_valid(const ${prefix}_state *state, const ${prefix}_params *params)
+{
+    return ${states_finite} && isfinite(state->x_last) && state->held >= 0
+           && state->P >= params->${ctrl}.P_min && state->P <= params->${ctrl}.P_max;
 }
 ${functions}
 void ${prefix}_default_params(${prefix}_params *params)
 {
 ${defaults}}
 ${api}
+
+/* Latch a mode (${PREFIX}_FAULT or ${PREFIX}_BAD_PARAMS) and command the safe pressure. */
+static int ${prefix}_latch(${prefix}_state *state, const ${prefix}_params *params, int mode,
+${latch_indent}int cause)
+{
+    state->mode = mode;
+    state->cause = cause;
+    state->P = ${prefix}_safe_pressure(params);
+${zero_estimate}    return mode;
+}
+
+int ${prefix}_init(${prefix}_state *state, const ${prefix}_params *params,
+${init_indent}const ${prefix}_inputs *start)
+{
+    if (!state) {
+        return ${PREFIX}_BAD_PARAMS;
+    }
+    ${prefix}_zero(state);
+    state->held = 0;
+    state->mode = ${PREFIX}_OK;
+    state->cause = ${PREFIX}_CAUSE_NONE;
+    if (!params || !${prefix}_params_valid(params)) {
+        return ${prefix}_latch(state, params, ${PREFIX}_BAD_PARAMS, ${PREFIX}_CAUSE_BAD_PARAMS);
+    }
+    state->P = params->safety.P_safe;
+    if (!start) {
+        return ${prefix}_latch(state, params, ${PREFIX}_FAULT, ${PREFIX}_CAUSE_BAD_START);
+    }
+    state->x_last = start->x;
+    if (${prefix}_plausible(&params->safety, state, start) != ${PREFIX}_CAUSE_NONE) {
+        state->x_last = ${zero};
+        return ${prefix}_latch(state, params, ${PREFIX}_FAULT, ${PREFIX}_CAUSE_BAD_START);
+    }
+    ${prefix}_rest(state, params, start);
+    if (!${prefix}_state_valid(state, params)) {
+        ${prefix}_zero(state);
+        return ${prefix}_latch(state, params, ${PREFIX}_FAULT, ${PREFIX}_CAUSE_STATE_NOT_FINITE);
+    }
+    return ${PREFIX}_OK;
+}
+
+int ${prefix}_reset(${prefix}_state *state, const ${prefix}_params *params,
+${reset_indent}const ${prefix}_inputs *start)
+{
+    return ${prefix}_init(state, params, start);
+}
+
+int ${prefix}_step(${prefix}_state *state, const ${prefix}_params *params,
+${step_indent}const ${prefix}_inputs *in, ${prefix}_outputs *out)
+{
+    ${prefix}_state next;
+    int cause;
+    if (!state || !out) {
+        return ${PREFIX}_BAD_PARAMS;
+    }
+    if (state->mode == ${PREFIX}_OK && (!params || !${prefix}_params_valid(params))) {
+        ${prefix}_latch(state, params, ${PREFIX}_BAD_PARAMS, ${PREFIX}_CAUSE_BAD_PARAMS);
+    } else if (state->mode == ${PREFIX}_OK && !${prefix}_state_valid(state, params)) {
+        ${prefix}_latch(state, params, ${PREFIX}_FAULT, ${PREFIX}_CAUSE_STATE_NOT_FINITE);
+    }
+    if (state->mode != ${PREFIX}_OK) {
+        /* latched: the safe pressure, whatever the state holds */
+        state->P = ${prefix}_safe_pressure(params);
+${zero_estimate}${copy_outputs}        return state->mode == ${PREFIX}_BAD_PARAMS ? ${PREFIX}_BAD_PARAMS : ${PREFIX}_FAULT;
+    }
+    cause = (!in) ? ${PREFIX}_CAUSE_INPUT_NOT_FINITE
+                         : ${prefix}_plausible(&params->safety, state, in);
+    next = *state;
+    if (cause == ${PREFIX}_CAUSE_NONE) {
+        cause = ${prefix}_update(params, state, in, &next);
+    }
+    if (cause == ${PREFIX}_CAUSE_NONE && !${prefix}_state_valid(&next, params)) {
+        ${prefix}_latch(state, params, ${PREFIX}_FAULT, ${PREFIX}_CAUSE_STATE_NOT_FINITE);
+${copy_outputs}        return ${PREFIX}_FAULT;
+    }
+    if (cause != ${PREFIX}_CAUSE_NONE) {
+        /* rejected: the last pressure held, the states kept */
+        state->held = state->held + 1;
+        state->cause = cause;
+        if ((real)state->held >= params->safety.held_max) {
+            ${prefix}_latch(state, params, ${PREFIX}_FAULT, ${PREFIX}_CAUSE_HELD_TOO_LONG);
+        }
+${copy_outputs}        return state->mode == ${PREFIX}_OK ? ${PREFIX}_HELD : ${PREFIX}_FAULT;
+    }
+    next.x_last = in->x;
+    next.held = 0;
+    next.cause = ${PREFIX}_CAUSE_NONE;
+    *state = next;
+${copy_outputs}    return ${PREFIX}_OK;
+}

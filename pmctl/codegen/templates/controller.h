@@ -22,17 +22,11 @@ extern "C" {
 /* Arithmetic type of every quantity. */
 typedef ${real} ${prefix}_real;
 
-/* Status codes of ${prefix}_step (0: the law was applied). */
-#define ${PREFIX}_OK 0
-/* The law is undefined here (pressure-to-force gain H1 = F1 - B1 v - K1 x <= 0 N/Pa):
- * the last pressure is held. */
-#define ${PREFIX}_H1_NOT_POSITIVE 1
-/* An input is not finite: the last outputs are held and the states are kept. */
-#define ${PREFIX}_BAD_INPUT 2
-/* The spring lines are parallel but distinct (Km1 = Kn1, Km0 != Kn0): the last pressure
- * is held. */
-#define ${PREFIX}_BAD_PARAMS 3
-
+/* Status codes of ${prefix}_init and ${prefix}_step. Whatever the status, out.P is finite
+ * and inside [P_min, P_max] (0 Pa only when the limits themselves are invalid). */
+${status_defines}
+/* Why the last sample was not OK (state.cause). */
+${cause_defines}
 ${param_structs}
 /* Every parameter, named as in Python ("<block>.<name>" is params.<block>.<name>). */
 typedef struct {
@@ -41,7 +35,11 @@ ${param_members}} ${prefix}_params;
 
 /* The controller's memory between two calls. */
 typedef struct {
-${state_members}} ${prefix}_state;
+${state_members}    ${prefix}_real x_last; /* [m] last accepted measured contraction */
+    int held;            /* samples rejected in a row */
+    int mode;            /* ${PREFIX}_OK, or the latched ${PREFIX}_FAULT or ${PREFIX}_BAD_PARAMS */
+    int cause;           /* ${PREFIX}_CAUSE_* of the last sample that was not OK */
+} ${prefix}_state;
 
 /* What the controller reads every sample. */
 typedef struct {
@@ -59,15 +57,23 @@ ${output_members}} ${prefix}_outputs;
 /* Fill params with the values the Python blocks held when this code was generated. */
 void ${prefix}_default_params(${prefix}_params *params);
 
-/* Start at the operating point in start: ${init_doc}; the held pressure is P_min. */
-void ${prefix}_init(${prefix}_state *state, const ${prefix}_params *params,
+/* Check params (the ranges of the Python blocks) and start at the operating point in start:
+ * ${init_doc}; the held pressure is safety.P_safe until the first accepted sample.
+ * Returns ${PREFIX}_OK; ${PREFIX}_BAD_PARAMS for a parameter out of its range;
+ * ${PREFIX}_FAULT for a start that is not finite or not plausible. */
+int ${prefix}_init(${prefix}_state *state, const ${prefix}_params *params,
 ${init_indent}const ${prefix}_inputs *start);
 
-/* Clear the state: every member 0. */
-void ${prefix}_reset(${prefix}_state *state);
+/* The same rest state as ${prefix}_init (clears a latched fault); same return values. */
+int ${prefix}_reset(${prefix}_state *state, const ${prefix}_params *params,
+${reset_indent}const ${prefix}_inputs *start);
 
 /* One sample: ${step_doc}
- * Returns a status code (${PREFIX}_OK, ...). */
+ * Every sample is checked first (inputs finite and plausible: see the safety parameters);
+ * a rejected one, or one where the law is undefined (H1 <= 0), holds the last pressure,
+ * keeps the states and returns ${PREFIX}_HELD. A non-finite result, or safety.held_max
+ * rejected samples in a row, latch ${PREFIX}_FAULT: safety.P_safe until init or reset.
+ * The parameters are checked again at every step. Returns a status code. */
 int ${prefix}_step(${prefix}_state *state, const ${prefix}_params *params,
 ${step_indent}const ${prefix}_inputs *in, ${prefix}_outputs *out);
 

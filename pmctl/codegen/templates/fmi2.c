@@ -42,6 +42,29 @@ static void report(const Instance *inst, fmi2Status status, const char *message)
     }
 }
 
+/* What the importer hears of the controller's status: fmi2OK for OK and HELD (a held
+ * sample is routine), fmi2Warning for a latched FAULT (the outputs are the safe pressure,
+ * the simulation may go on), fmi2Error for BAD_PARAMS (a parameter out of its range). */
+static fmi2Status controller_status(fmi2Component c, const char *where)
+{
+    const Instance *inst = (const Instance *)c;
+    char message[160];
+    if (inst->status == ${PREFIX}_FAULT) {
+        strcpy(message, where);
+        strcat(message, ": the controller is in FAULT and commands safety.P_safe; "
+                        "see the output status and fmi2Reset");
+        report(inst, fmi2Warning, message);
+        return fmi2Warning;
+    }
+    if (inst->status == ${PREFIX}_BAD_PARAMS) {
+        strcpy(message, where);
+        strcat(message, ": a parameter is out of its range (BAD_PARAMS)");
+        report(inst, fmi2Error, message);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
 static fmi2Status refuse(fmi2Component c, const char *message)
 {
     report((const Instance *)c, fmi2Error, message);
@@ -101,7 +124,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     inst->free_memory = functions->freeMemory;
     inst->environment = functions->componentEnvironment;
     ${prefix}_default_params(&inst->params);
-    ${prefix}_reset(&inst->state);
+    memset(&inst->state, 0, sizeof inst->state);
     memset(&inst->inputs, 0, sizeof inst->inputs);
     memset(&inst->outputs, 0, sizeof inst->outputs);
     inst->status = ${PREFIX}_OK;
@@ -140,10 +163,10 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     Instance *inst = (Instance *)c;
-    ${prefix}_init(&inst->state, &inst->params, &inst->inputs);
+    inst->status = ${prefix}_init(&inst->state, &inst->params, &inst->inputs);
     inst->outputs.P = inst->state.P;
 ${init_outputs}    inst->mode = STEPPING;
-    return fmi2OK;
+    return controller_status(c, "fmi2ExitInitializationMode");
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
@@ -156,7 +179,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     Instance *inst = (Instance *)c;
     ${prefix}_default_params(&inst->params);
-    ${prefix}_reset(&inst->state);
+    memset(&inst->state, 0, sizeof inst->state);
     memset(&inst->inputs, 0, sizeof inst->inputs);
     memset(&inst->outputs, 0, sizeof inst->outputs);
     inst->status = ${PREFIX}_OK;
@@ -357,7 +380,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         inst->status = ${prefix}_step(&inst->state, &inst->params, &inst->inputs, &inst->outputs);
     }
     inst->time = currentCommunicationPoint + communicationStepSize;
-    return fmi2OK;
+    return controller_status(c, "fmi2DoStep");
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)

@@ -6,7 +6,7 @@ static int ${fn}_net_muscle_force(
 {
     real p_star, K0, K1, B0, B1;
     if (!${fn}_breakpoint(p, &p_star)) {
-        return ${PREFIX}_BAD_PARAMS;
+        return ${PREFIX}_LAW_SPRING;
     }
     K0 = (P < p_star) ? p->Km0 : p->Kn0;
     K1 = (P < p_star) ? p->Km1 : p->Kn1;

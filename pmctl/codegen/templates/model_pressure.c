@@ -7,7 +7,7 @@ static int ${fn}_pressure_for_net_force(
     real p_star, B0, B1, p_at, k_star, K0, K1, H1;
     int one_range, low;
     if (!${fn}_breakpoint(p, &p_star)) {
-        return ${PREFIX}_BAD_PARAMS;
+        return ${PREFIX}_LAW_SPRING;
     }
     ${fn}_damping(p, v, &B0, &B1);
     /* a one-range law (P* = inf) is all Km branch; elsewhere both branches agree at P* */
@@ -19,7 +19,7 @@ static int ${fn}_pressure_for_net_force(
     K1 = low ? p->Km1 : p->Kn1;
     H1 = p->F1 - B1 * v - K1 * x;
     if (H1 <= ${zero}) {
-        return ${PREFIX}_H1_NOT_POSITIVE;
+        return ${PREFIX}_LAW_H1;
     }
     *P = (force - p->F0 + B0 * v + K0 * x) / H1;
     return ${PREFIX}_OK;

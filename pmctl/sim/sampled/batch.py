@@ -5,7 +5,7 @@
 one loop, each with its own parameters (and sensor noise), as stacked arrays
 through the same block functions. At every sample the digital blocks of all
 members that reached it are evaluated together, exactly as one run evaluates
-them (sensor reading, outputs held over the interval, forward Euler on their
+them (sensor reading, outputs held over the interval, the same step of their
 states); between samples only the continuous part
 (:class:`~pmctl.sim.sampled.fast.ContinuousPart`) is integrated.
 
@@ -37,7 +37,7 @@ from ..engine import CompiledLoop
 from ..members import BatchResponse, _member_params
 from ..simulate import rest_state
 from ._compiled import run_compiled
-from ._loop import DigitalBlocks, digital_names, plant_x_index
+from ._digital import DigitalBlocks, digital_names, plant_x_index
 from .fast import ContinuousPart, compiled_part
 
 __all__ = ["SAMPLED_BATCH_DEFAULTS", "simulate_sampled_batch"]
@@ -282,7 +282,7 @@ class _Run:
             members, k = slice(None), k[0]      # every member at one sample: a plain copy
         self.outputs[:, members, k] = self.loop.sys.output_map @ np.concatenate([y[:-1], u_all])
         self.states[:, members, k] = X
-        self.digital.advance(self.times[k], X, u_all, self.Ts)  # forward Euler, digital states
+        self.digital.advance(self.times[k], X, u_all, self.Ts)  # the digital states' step
         return held
 
     def _members_that_run(self, members, k, X, measured):

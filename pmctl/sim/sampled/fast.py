@@ -211,7 +211,8 @@ def compiled_part(part, compiled=None):
 
 
 def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None,
-                          params=None, method=None, rtol=1e-10, atol=1e-12, compiled=None):
+                          params=None, method=None, rtol=1e-10, atol=1e-12, compiled=None,
+                          safety=None, check_stability=False):
     """:func:`~pmctl.simulate_sampled` with only the continuous part between samples.
 
     Parameters
@@ -246,6 +247,12 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
         there is no compiler. False: the Python part. Default: compiled where
         it can be (its blocks have compiled forms, a C compiler is found, no
         ``method``).
+    safety : mapping or True, optional
+        Supervise the digital blocks as the generated C code does (see
+        :func:`~pmctl.simulate_sampled`).
+    check_stability : bool, default False
+        Refuse a Ts at which the linearised loop is unstable (see
+        :func:`~pmctl.simulate_sampled`).
 
     Returns
     -------
@@ -278,7 +285,8 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
                          "part integrates with DOP853 (pass compiled=False or no method)")
     return run_sampled(sys, T, Ts, digital, sensor, x0, params,
                        lambda loop, steps: _fast_interval(loop, steps, method, rtol, atol,
-                                                          compiled))
+                                                          compiled),
+                       safety=safety, check_stability=check_stability)
 
 
 def _fast_interval(loop, digital_steps, method, rtol, atol, compiled):

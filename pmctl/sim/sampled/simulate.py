@@ -6,9 +6,10 @@ sensors, computes a new pressure command and holds it until the next sample
 
 * the *digital* blocks (by default every controller and observer) are
   evaluated once per sample from the signals at t_k; their outputs are held
-  over [t_k, t_k+1); their states advance by one forward-Euler step
-  z_{k+1} = z_k + Ts f(z_k, u_k), the usual implementation of a continuous
-  design on a computer;
+  over [t_k, t_k+1); their states advance to the next sample, exactly for
+  the held inputs where the block's state equation is linear in its state
+  (the observer's default ``discretisation="zoh"``: pole exp(-c2 Ts / M)),
+  else by one forward-Euler step z_{k+1} = z_k + Ts f(z_k, u_k);
 * every other block (plant, friction, valve, reference) is integrated in
   continuous time between samples, tightly enough to be exact for practical
   purposes (the tests compare with ``control.c2d``).
@@ -31,7 +32,8 @@ from ...blocks._checks import check_choice
 from ._loop import run_sampled
 from .fast import simulate_sampled_fast
 
-__all__ = ["SAMPLED_ENGINES", "PositionSensor", "position_sensor", "simulate_sampled"]
+__all__ = ["SAMPLED_ENGINES", "FaultySensor", "PositionSensor", "faulty_sensor",
+           "position_sensor", "simulate_sampled"]
 
 #: Engines of :func:`simulate_sampled`: only the continuous blocks between samples
 #: (compiled where they can be, or in Python), or the whole-loop evaluation (the
@@ -128,8 +130,92 @@ def position_sensor(resolution=1e-5, noise=0.0, velocity_tau=0.005, seed=0):
     return PositionSensor(float(resolution), float(noise), float(velocity_tau), int(seed))
 
 
+@dataclass
+class FaultySensor:
+    """A sensor whose readings at some samples are offset or replaced (glitches, drop-outs).
+
+    Parameters
+    ----------
+    sensor : PositionSensor
+        The sensor read at every sample.
+    at : int
+        First faulty sample (k = 0 is t = 0).
+    count : int
+        Number of faulty samples in a row.
+    dx, dv : float
+        Offsets [m, m/s] added to the reading at the faulty samples.
+    value : float or None
+        If given, both readings are replaced by it (``float("nan")`` for a drop-out).
+    """
+
+    sensor: PositionSensor
+    at: int = 0
+    count: int = 1
+    dx: float = 0.0
+    dv: float = 0.0
+    value: float | None = None
+    _k: int = field(default=0, init=False, repr=False)
+
+    def reset(self):
+        """Start a new run."""
+        self._k = 0
+        self.sensor.reset()
+
+    def measure(self, x, Ts):
+        """The reading at this sample [m, m/s]: the sensor's, faulty at the chosen samples."""
+        k, self._k = self._k, self._k + 1
+        reading, v = self.sensor.measure(x, Ts)
+        if not self.at <= k < self.at + self.count:
+            return reading, v
+        if self.value is not None:
+            return self.value, self.value
+        return reading + self.dx, v + self.dv
+
+
+def faulty_sensor(sensor=None, *, at, count=1, dx=0.0, dv=0.0, value=None):
+    """A sensor for :func:`simulate_sampled` with a fault at chosen samples.
+
+    Parameters
+    ----------
+    sensor : PositionSensor, optional
+        The sensor of the other samples; default :func:`position_sensor` ().
+    at : int
+        First faulty sample, >= 0.
+    count : int, default 1
+        Faulty samples in a row, >= 1.
+    dx : float, default 0.0
+        Offset of the position reading [m] at the faulty samples.
+    dv : float, default 0.0
+        Offset of the velocity reading [m/s].
+    value : float, optional
+        Replace both readings by this value (``float("nan")``: a drop-out).
+
+    Returns
+    -------
+    FaultySensor
+        Pass it as ``sensor=``.
+
+    Examples
+    --------
+    >>> from pmctl.sim.sampled import faulty_sensor
+    >>> sensor = faulty_sensor(at=1, dx=0.01)
+    >>> sensor.reset()
+    >>> [round(sensor.measure(0.02, 0.01)[0], 5) for _ in range(3)]
+    [0.02, 0.03, 0.02]
+    """
+    if int(at) != at or at < 0 or int(count) != count or count < 1:
+        raise ValueError(f"faulty_sensor needs whole at >= 0 and count >= 1, got at = {at!r}, "
+                         f"count = {count!r}")
+    for what, v in (("dx", dx), ("dv", dv)):
+        if not math.isfinite(v):
+            raise ValueError(f"faulty_sensor offset {what} must be finite, got {v!r}")
+    return FaultySensor(position_sensor() if sensor is None else sensor, int(at), int(count),
+                        float(dx), float(dv), None if value is None else float(value))
+
+
 def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None, params=None,
-                     method=None, rtol=1e-10, atol=1e-12, engine="fast"):
+                     method=None, rtol=1e-10, atol=1e-12, engine="fast", safety=None,
+                     check_stability=False):
     """Simulate a loop with its controller and observer sampled every ``Ts`` (zero-order hold).
 
     Parameters
@@ -169,6 +255,19 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
         Python. ``"python"`` gives the reference's samples to the last bit,
         the compiled part within 1e-9 m of them on the paper's loops
         (:func:`pmctl.sim.sampled.fast.simulate_sampled_fast`).
+    safety : mapping or True, optional
+        Supervise the Python controller and observer as the generated C code
+        does (:mod:`pmctl.blocks.safety`): implausible samples held, a latched
+        fault with the safe pressure. ``True`` for the default limits at this
+        Ts, or a mapping of limits (``{"v_max": 0.5}``). The response then gets
+        ``controller_status`` and ``controller_cause`` per sample, equal to a
+        compiled controller's (``digital=compiled``, which always supervises).
+    check_stability : bool, default False
+        First refuse (ValueError) a Ts at which the loop, linearised along its
+        reference, is unstable, and warn inside the margin
+        (:func:`pmctl.blocks.stability.check_sampled_stability`). Off by
+        default: the paper's loop at the paper's Ts = 10 ms is itself at the
+        limit (spectral radius 1.0008 with the default observer step).
 
     Returns
     -------
@@ -193,10 +292,12 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
     if engine != "reference":
         return simulate_sampled_fast(sys, T, Ts=Ts, digital=digital, sensor=sensor, x0=x0,
                                      params=params, method=method, rtol=rtol, atol=atol,
-                                     compiled=False if engine == "python" else None)
+                                     compiled=False if engine == "python" else None,
+                                     safety=safety, check_stability=check_stability)
     return run_sampled(sys, T, Ts, digital, sensor, x0, params,
                        lambda loop, steps: _reference_interval(loop, steps, method or "LSODA",
-                                                               rtol, atol))
+                                                               rtol, atol),
+                       safety=safety, check_stability=check_stability)
 
 
 def _reference_interval(loop, digital_steps, method, rtol, atol):
