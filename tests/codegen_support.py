@@ -57,18 +57,24 @@ def loop_for(controller, plant):
 
 @cache
 def python_run(controller, plant, noise, T=10.0):
-    """The reference: simulate_sampled with the Python blocks."""
-    return simulate_sampled(loop_for(controller, plant), T=T, sensor=sensor_for(noise))
+    """The reference: simulate_sampled with the Python blocks.
+
+    The runs compare code with blocks at the paper's Ts = 10 ms, where the PID loop is
+    unstable (tests/blocks/test_stability.py): the stability check is off.
+    """
+    return simulate_sampled(loop_for(controller, plant), T=T, sensor=sensor_for(noise),
+                            check_stability=False)
 
 
 @cache
 def compiled_for(controller, plant, real, directory):
     return build(generate_c(loop_for(controller, plant), Ts=0.01, real=real,
-                            out_dir=f"{directory}/{controller}_{plant}_{real}"))
+                            out_dir=f"{directory}/{controller}_{plant}_{real}",
+                            check_stability=False))
 
 
 @cache
 def sil_run(controller, plant, noise, real, directory, T=10.0):
     compiled = compiled_for(controller, plant, real, directory)
     return simulate_sampled(loop_for(controller, plant), T=T, sensor=sensor_for(noise),
-                            digital=compiled)
+                            digital=compiled, check_stability=False)

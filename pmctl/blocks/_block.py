@@ -193,7 +193,7 @@ def hold_factors(info, local, Ts):
     Examples
     --------
     >>> from pmctl import ndo
-    >>> observer = ndo(c2=600.0, M=3.0)
+    >>> observer = ndo(c2=600.0, M=3.0, discretisation="zoh")
     >>> info = observer.pmctl_block
     >>> [round(float(f), 6) for f in hold_factors(info, info.local(observer.params), 0.01)]
     [0.432332]

@@ -43,14 +43,20 @@ from .loops import closed_loop
 from .plant import muscle_plant
 from .reference import reference as reference_block
 
-__all__ = ["SampledStability", "SamplingMarginWarning", "check_sampled_stability",
-           "sampled_stability"]
+__all__ = ["SampledStability", "SamplingMarginWarning", "UnanalysableLoop",
+           "check_sampled_stability", "sampled_stability"]
 
 #: A map is unstable when its spectral radius exceeds 1 + TOLERANCE: slow modes sit at
 #: exp(lambda Ts), just below 1 (1 - 1e-5 for lambda = -1 rad/s at Ts = 10 us), and a state
 #: that nothing feeds back (a PID integrator with ki = 0) at exactly 1; rounding in the
 #: eigenvalues (about 1e-15) must not make either unstable.
 TOLERANCE = 1e-9
+#: :func:`check_sampled_stability` refuses a spectral radius above 1 + REFUSAL: a growth of
+#: more than 1 % per sample at the worst point of the reference (a factor 2.7 in 100 samples).
+#: Between 1 and that, the frozen-point linearisation is not decisive: the paper's PBCNDO loop
+#: at Ts = 10 ms has 1.0008 at the reversals of eq. 54 (and below 1 elsewhere), and recovers
+#: in simulation from a 10 mm position glitch at any phase; it is warned about.
+REFUSAL = 0.01
 #: Range [s] of the search for the largest stable Ts: 10 log-spaced values a decade.
 TS_SEARCH = (1e-5, 1.0)
 #: Time span [s] of the points along a reference that is not a sine (not periodic).
@@ -66,6 +72,10 @@ _COUNTS = (("controller", 1, 1), ("plant", 1, 1), ("reference", 1, 1), ("observe
            ("valve", 0, 1))
 #: Controller states set so that the command is P*: the PID integrator, the ADRC's estimate.
 _TRIM_STATES = ("i", "z3")
+
+
+class UnanalysableLoop(ValueError):
+    """The loop has a block or a structure the linearisation does not handle (named)."""
 
 
 class SamplingMarginWarning(UserWarning):
@@ -164,7 +174,7 @@ def _as_loop(system, observer, params):
     local = system.pmctl_block.validate({**base, **(params or {})})
     missing = [k for k in (*COEFFICIENT_KEYS, "M", "g") if k not in local]
     if missing:
-        raise ValueError(f"controller {system.name!r} has no nominal model ({missing[0]} is "
+        raise UnanalysableLoop(f"controller {system.name!r} has no nominal model ({missing[0]} is "
                          "missing) to close the loop with; pass a loop instead")
     plant = muscle_plant({k: local[k] for k in COEFFICIENT_KEYS}, M=local["M"], g=local["g"],
                          damping=system.pmctl_block.options.get("damping", "velocity"),
@@ -207,12 +217,13 @@ class _Linearisation:
                 why = ("it is not a pmctl block" if role is None else "a signal block has no "
                        "states" if role == "signal" else f"its role {role!r} is none of "
                        f"{', '.join(map(repr, _ROLES))}")
-                raise ValueError(f"cannot linearise the sampled loop {loop.name!r} at block "
-                                 f"{block.name!r}: {why}")
+                raise UnanalysableLoop(f"cannot linearise the sampled loop {loop.name!r} at "
+                                       f"block {block.name!r}: {why}")
         for role, fewest, most in _COUNTS:
             if not fewest <= roles.count(role) <= most:
-                raise ValueError(f"cannot linearise the sampled loop {loop.name!r}: it has "
-                                 f"{roles.count(role)} {role} blocks, not {fewest} to {most}")
+                raise UnanalysableLoop(f"cannot linearise the sampled loop {loop.name!r}: it "
+                                       f"has {roles.count(role)} {role} blocks, not {fewest} "
+                                       f"to {most}")
         self.ins, self.outs, self.sts = (
             [slice(o, o + getattr(b, size)) for o, b in zip(offsets, self.blocks, strict=True)]
             for offsets, size in ((loop.input_offset, "ninputs"),
@@ -245,7 +256,7 @@ class _Linearisation:
         while len(order) < len(self.blocks):
             ready = [k for k in needs if k not in order and needs[k] <= set(order)]
             if not ready:
-                raise ValueError("cannot linearise: an algebraic loop among blocks "
+                raise UnanalysableLoop("cannot linearise: an algebraic loop among blocks "
                                  f"{[self.blocks[k].name for k in needs if k not in order]}")
             order += ready
         return order
@@ -506,15 +517,15 @@ def check_sampled_stability(system, observer=None, *, Ts, params=None, warn_marg
     Raises
     ------
     ValueError
-        When the spectral radius exceeds 1 + 1e-9 at some point, naming Ts, the loop, the
-        spectral radius, the time along the reference and the largest stable Ts; or for
-        the errors of :func:`sampled_stability`.
+        When the spectral radius exceeds 1 + :data:`REFUSAL` (1.01) at some point, naming
+        Ts, the loop, the spectral radius, the time along the reference and the largest
+        stable Ts; or for the errors of :func:`sampled_stability`.
 
     Warns
     -----
     SamplingMarginWarning
-        A :class:`UserWarning`: Ts is stable but above ``warn_margin`` times the largest
-        stable Ts.
+        A :class:`UserWarning`: the spectral radius is above 1 but at most 1.01 (at the
+        limit), or Ts is above ``warn_margin`` times the largest stable Ts.
 
     Examples
     --------
@@ -529,14 +540,18 @@ def check_sampled_stability(system, observer=None, *, Ts, params=None, warn_marg
     if not 0.0 < warn_margin <= 1.0:
         raise ValueError(f"warn_margin must be in (0, 1], got {warn_margin!r}")
     result = sampled_stability(system, observer, Ts=Ts, params=params)
-    where = (f"spectral radius {result.spectral_radius:.3g} of the linearised sampled loop "
+    where = (f"spectral radius {result.spectral_radius:.4f} of the linearised sampled loop "
              f"(at t = {result.worst_time:.3g} s along the reference)")
     limit = _limit_text(result.largest_stable_Ts)
-    if not result.stable:
+    if result.spectral_radius > 1.0 + REFUSAL:
         raise ValueError(f"sample period Ts = {result.Ts:.3g} s is unstable for the loop "
                          f"{result.loop!r}: {where}; the largest stable Ts at these gains is "
                          f"{limit}")
-    if result.Ts > warn_margin * result.largest_stable_Ts:
+    if not result.stable:
+        warnings.warn(f"sample period Ts = {result.Ts:.3g} s of the loop {result.loop!r} is at "
+                      f"the stability limit: {where}; the largest stable Ts at these gains is "
+                      f"{limit}", SamplingMarginWarning, stacklevel=2)
+    elif result.Ts > warn_margin * result.largest_stable_Ts:
         warnings.warn(f"sample period Ts = {result.Ts:.3g} s of the loop {result.loop!r} is "
                       f"within a factor {1.0 / warn_margin:.3g} of the largest stable Ts, "
                       f"{limit} at these gains: {where}", SamplingMarginWarning, stacklevel=2)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 import warnings
 from pathlib import Path
@@ -41,9 +42,10 @@ def register(commands):
     parser.add_argument("--discretisation", choices=("euler", "zoh"), default="euler",
                         help="observer step between samples: forward Euler (default) or exact "
                              "for held inputs (zoh)")
-    parser.add_argument("--check-stability", action="store_true",
+    parser.add_argument("--stability-check", action=argparse.BooleanOptionalAction,
+                        default=True,
                         help="refuse a Ts at which the loop linearised along the reference is "
-                             "unstable (exit 2), warn near the limit")
+                             "unstable (exit 2), warn near the limit (default: on)")
     parser.add_argument("--float", action="store_true",
                         help="single-precision arithmetic (default double)")
     parser.add_argument("--fmu", action="store_true", help="also write <prefix>.fmu")
@@ -92,7 +94,7 @@ def run(args):
             warnings.simplefilter("always", SamplingMarginWarning)
             code = generate_c(controller, observer, Ts=args.Ts, prefix=args.prefix,
                               real="float" if args.float else "double", out_dir=args.out,
-                              params=params, check_stability=args.check_stability)
+                              params=params, check_stability=args.stability_check)
         for warning in caught:
             print(f"pmctl: warning: {warning.message}", file=sys.stderr)
         written = [code.header, code.source, code.manifest]

@@ -160,7 +160,8 @@ def build(code, *, cc=None, opt="-O2", prefix=None):
     >>> from pmctl import closed_loop
     >>> from pmctl.codegen import build, generate_c
     >>> compiled = build(generate_c(closed_loop("pbcndo"), Ts=0.01, out_dir=tempfile.mkdtemp()))
-    >>> compiled.init(0.023, 0.0, 0.023, 0.0, 0.0)
+    >>> compiled.init(0.023, 0.0, 0.023, 0.0, 0.0)               # 0: OK
+    0
     >>> result = compiled.step(0.023, 0.0, 0.023, 0.0, 0.0)    # at rest on x_ref = 23 mm
     >>> result.status, round(result.P / 1e3, 1), result.d_hat
     (0, 265.6, 0.0)

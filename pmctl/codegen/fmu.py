@@ -202,7 +202,7 @@ def _model_description(code, rows, guid, sources):
     return ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n"
 
 
-def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None):
+def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None, check_stability=True):
     """Write an FMI 2.0 Co-Simulation FMU of generated controller code.
 
     Parameters
@@ -217,6 +217,9 @@ def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None):
         Optimisation flag.
     prefix : str, optional
         Which controller of ``out_dir`` (when it holds several).
+    check_stability : bool, default True
+        Refuse code that :func:`~pmctl.codegen.generate_c` wrote without its
+        stability check (``code.stability`` empty); the check itself ran there.
 
     Returns
     -------
@@ -226,6 +229,9 @@ def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None):
 
     Raises
     ------
+    ValueError
+        For code generated without the stability check (unless
+        ``check_stability=False``).
     ImportError
         Without FMPy, which provides the FMI 2.0 headers.
     ~pmctl.codegen.CompilerError
@@ -238,7 +244,10 @@ def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None):
     d_hat_k), the values held over [t_k, t_k + Ts). A step of n Ts makes n
     calls on the same inputs. Parameters are ``fixed`` (set them before
     initialisation); the controller starts (``<prefix>_init``) from the inputs
-    set when leaving initialisation mode, with the outputs P = P_min, d_hat = 0.
+    set when leaving initialisation mode, with the outputs P = P_safe, d_hat = 0.
+    The integer output ``status`` is the controller's status after the step; a
+    latched FAULT makes ``fmi2DoStep`` return fmi2Warning (the outputs are the
+    safe pressure), BAD_PARAMS fmi2Error, each with the reason in the log.
 
     Examples
     --------
@@ -254,6 +263,9 @@ def export_fmu(code, path, *, cc=None, opt="-O2", prefix=None):
     """
     if not isinstance(code, GeneratedCode):
         code = GeneratedCode.load(code, prefix)
+    if check_stability and not code.stability:
+        raise ValueError(f"{code.prefix} was generated with check_stability=False: generate it "
+                         "with the stability check, or pass check_stability=False here")
     headers = fmi2_headers()
     platform, suffix = _platform()
     rows = _variables(code)

@@ -82,6 +82,9 @@ class GeneratedCode:
         Valid range of every parameter, ``{key: [lower, lower_open, upper,
         upper_open]}`` (None for no limit), as the Python blocks and the C
         ``init`` check it.
+    stability : dict
+        What the stability check of :func:`generate_c` found (``spectral_radius``,
+        ``worst_time`` [s], ``largest_stable_Ts`` [s]); empty when it was off.
     """
 
     directory: Path
@@ -96,6 +99,7 @@ class GeneratedCode:
     outputs: tuple = ("P",)
     options: dict = field(default_factory=dict, repr=False)
     bounds: dict = field(default_factory=dict, repr=False)
+    stability: dict = field(default_factory=dict, repr=False)
 
     @property
     def Ts(self) -> float:
@@ -121,7 +125,7 @@ class GeneratedCode:
         """The description as JSON (what ``<prefix>.json`` holds)."""
         fields = {k: getattr(self, k) for k in ("prefix", "real", "law", "blocks", "params",
                                                 "units", "descriptions", "states", "outputs",
-                                                "options", "bounds")}
+                                                "options", "bounds", "stability")}
         return json.dumps({"format": "pmctl.codegen", "version": 1, "pmctl": __version__,
                            **fields}, indent=1)
 
@@ -190,7 +194,7 @@ def _member(prefix, name, unit, text, width):
 
 
 def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="double",
-               out_dir, params=None, safety=None, check_stability=False):
+               out_dir, params=None, safety=None, check_stability=True):
     r"""Write C99 code of a controller (and its observer) as :mod:`pmctl.sim.sampled` runs them.
 
     Parameters
@@ -216,7 +220,7 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
         Supervision limits (:func:`pmctl.blocks.safety.safety_limits`: contraction
         range, speed bound, largest change per sample, rejected samples before a
         fault, safe pressure); they become the parameters ``"safety.<name>"``.
-    check_stability : bool, default False
+    check_stability : bool, default True
         First refuse (ValueError naming Ts, the spectral radius and the largest
         stable Ts) a Ts at which the loop, linearised along the reference, is
         unstable, and warn within a factor 2 of it
@@ -264,8 +268,11 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
     _identifier("prefix", prefix)
     Ts = check_positive("sample period Ts", Ts, "s")
     parts = controller_parts(controller, observer, params)
+    stability = {}
     if check_stability:
-        check_sampled_stability(controller, observer, Ts=Ts, params=params)
+        found = check_sampled_stability(controller, observer, Ts=Ts, params=params)
+        stability = {"spectral_radius": found.spectral_radius, "worst_time": found.worst_time,
+                     "largest_stable_Ts": found.largest_stable_Ts}
     for part in parts:
         _identifier("block name", part.name)
     values = {"Ts": Ts}
@@ -296,7 +303,7 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
         outputs=("P", "d_hat") if law == "pbcndo" else ("P",),
         options={p.name: dict(p.info.options) for p in parts},
         bounds={key: [b.lower, b.lower_open, b.upper, b.upper_open]
-                for key, b in _bounds(values, parts).items()})
+                for key, b in _bounds(values, parts).items()}, stability=stability)
     header, source = _render(code, parts)
     code.directory.mkdir(parents=True, exist_ok=True)
     code.header.write_text(header)

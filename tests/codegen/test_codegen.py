@@ -54,6 +54,8 @@ STRICT = ("-Wdouble-promotion", "-Wconversion", "-Wshadow", "-Wstrict-prototypes
 
 def _generate(name, tmp_path, real="double", **kwargs):
     controller, observer = VARIANTS[name]()
+    # these tests check the code against the blocks, not the loop's stability at TS
+    kwargs.setdefault("check_stability", False)
     return generate_c(controller, observer, Ts=TS, real=real, out_dir=tmp_path / name, **kwargs)
 
 
@@ -336,7 +338,7 @@ def test_non_finite_input_holds_and_bad_parameters_latch_the_safe_pressure(
 def test_init_is_the_rest_state(controller, tmp_path, compiler):  # noqa: F811
     blocks = VARIANTS[controller]()
     loop = closed_loop(blocks[0], observer=blocks[1])
-    compiled = build(generate_c(loop, Ts=TS, out_dir=tmp_path))
+    compiled = build(generate_c(loop, Ts=TS, out_dir=tmp_path, check_stability=False))
     x0 = rest_state(loop, overrides={"plant_x": 0.021, "plant_v": 0.004})
     x_ref, v_ref, a_ref = loop.syslist[0].output(0.0, [], [])
     compiled.init(0.021, 0.004, x_ref, v_ref, a_ref)

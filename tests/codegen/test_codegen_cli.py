@@ -27,8 +27,11 @@ def test_writes_the_code_with_the_options_given(tmp_path, capsys):
 
 def test_a_coefficient_file_and_an_fmu(tmp_path, capsys, fmpy):  # noqa: F811
     path = save_coefficients("C2", tmp_path / "muscle.json")
+    # the PID is refused at the default Ts = 10 ms (spectral radius 2.9), stable to 5.6 ms
     assert main(["codegen", "--controller", "pid", "--coeffs", str(path), "--fmu",
-                 "--prefix", "rig", "--out", str(tmp_path / "o")]) == 0
+                 "--prefix", "rig", "--out", str(tmp_path / "refused")]) == 2
+    assert main(["codegen", "--controller", "pid", "--coeffs", str(path), "--fmu",
+                 "--Ts", "0.004", "--prefix", "rig", "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "rig.fmu").is_file()
     assert "rig.fmu" in capsys.readouterr().out
 
@@ -64,7 +67,7 @@ class _none:
 def test_an_unstable_sample_period_is_refused_before_anything_is_written(tmp_path, capsys):
     # the forward-Euler observer's pole alone, 1 - c2 Ts / M, is -3 at Ts = 20 ms
     out = tmp_path / "never"
-    assert main(["codegen", "--Ts", "0.02", "--check-stability", "--out", str(out)]) == 2
+    assert main(["codegen", "--Ts", "0.02", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
     assert err[0].startswith("pmctl: error: sample period Ts = 0.02 s is unstable")
@@ -75,7 +78,7 @@ def test_an_unstable_sample_period_is_refused_before_anything_is_written(tmp_pat
 
 def test_a_small_margin_is_a_one_line_warning_and_zoh_reaches_the_code(tmp_path, capsys):
     out = tmp_path / "ctrl"
-    assert main(["codegen", "--Ts", "0.005", "--check-stability", "--discretisation", "zoh",
+    assert main(["codegen", "--Ts", "0.005", "--discretisation", "zoh",
                  "--out", str(out)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1

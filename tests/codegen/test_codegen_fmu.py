@@ -15,7 +15,7 @@ from codegen_support import (
     sil_run,
 )
 
-from pmctl import controller_blocks, signal
+from pmctl import closed_loop, controller_blocks, signal
 from pmctl.blocks.safety import SAFETY_BOUNDS
 from pmctl.codegen import export_fmu, generate_c
 from pmctl.codegen.fmu import si_exponents
@@ -28,7 +28,7 @@ def build_dir(tmp_path_factory):
 
 def _fmu(controller, real, build_dir, tmp_path):
     code = compiled_for(controller, "C2", real, build_dir).code
-    return code, export_fmu(code, tmp_path / f"{controller}_{real}.fmu")
+    return code, export_fmu(code, tmp_path / f"{controller}_{real}.fmu", check_stability=False)
 
 
 @pytest.mark.parametrize(("controller", "real"), [("pbcndo", "double"), ("pbcndo", "float"),
@@ -176,3 +176,14 @@ def test_fmu_xml_lists_outputs_without_input_dependencies(build_dir, tmp_path,
     unknowns = root.findall("./ModelStructure/Outputs/Unknown")
     assert len(unknowns) == 3
     assert all(u.get("dependencies") == "" for u in unknowns)
+
+
+def test_code_generated_without_the_stability_check_is_refused(tmp_path, fmpy):  # noqa: F811
+    code = generate_c(loop_for("pbc", "C2"), Ts=0.01, out_dir=tmp_path, check_stability=False)
+    assert code.stability == {}
+    with pytest.raises(ValueError, match="generated with check_stability=False"):
+        export_fmu(code, tmp_path / "x.fmu")
+    checked = generate_c(closed_loop("pbcndo"), Ts=0.004, out_dir=tmp_path / "c")
+    assert checked.stability["spectral_radius"] < 1.0
+    assert checked.stability["largest_stable_Ts"] == pytest.approx(0.00993, rel=0.01)
+    assert type(checked).load(checked.directory).stability == checked.stability

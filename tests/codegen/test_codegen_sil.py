@@ -101,7 +101,7 @@ def test_run_overrides_reach_the_compiled_controller(build_dir, compiler):  # no
 
 def test_mismatches_between_loop_and_code_are_errors(build_dir, tmp_path, compiler):  # noqa: F811
     loop = loop_for("pbcndo", "C2")
-    compiled = build(generate_c(loop, Ts=0.01, out_dir=tmp_path / "a"))
+    compiled = build(generate_c(loop, Ts=0.01, out_dir=tmp_path / "a", check_stability=False))
     with pytest.raises(ValueError, match="differs from the compiled controller's Ts"):
         simulate_sampled(loop, T=0.1, Ts=0.005, digital=compiled)
     compiled.set_params({"ndo.c2": 100.0})
@@ -117,7 +117,7 @@ def test_mismatches_between_loop_and_code_are_errors(build_dir, tmp_path, compil
 def test_a_failing_law_is_reported_per_sample(tmp_path, compiler):  # noqa: F811
     # starting at 100 mm of contraction, where H1 = F1 - B1 v - K1 x < 0
     loop = loop_for("pbcndo", "C2")
-    compiled = build(generate_c(loop, Ts=0.01, out_dir=tmp_path))
+    compiled = build(generate_c(loop, Ts=0.01, out_dir=tmp_path, check_stability=False))
     with pytest.raises(ValueError, match="H1"):
         simulate_sampled(loop, T=0.5, x0=[0.1, 0.0, 0.0])
     sil = simulate_sampled(loop, T=0.5, digital=compiled, x0=[0.1, 0.0, 0.0])

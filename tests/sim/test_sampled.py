@@ -18,6 +18,7 @@ from pmctl import (
 )
 from pmctl import signal as sig
 from pmctl.blocks._block import hold_factors
+from pmctl.blocks.stability import SamplingMarginWarning
 from pmctl.sim.sampled import position_sensor, simulate_sampled
 
 A = np.array([[0.0, 1.0], [-2.0, -0.5]])
@@ -129,6 +130,9 @@ def test_check_stability_refuses_an_unstable_sample_period():
     # forward Euler at 20 ms: the observer's own pole 1 - c2 Ts / M = -3
     with pytest.raises(ValueError, match=r"Ts = 0.02 s is unstable .* largest stable Ts"):
         simulate_sampled(closed_loop("pbcndo"), T=0.1, Ts=0.02, check_stability=True)
+    with pytest.warns(SamplingMarginWarning, match=r"Ts = 0.02 s is unstable"):
+        simulate_sampled(closed_loop("pbcndo"), T=0.1, Ts=0.02, check_stability="warn",
+                         engine="python")
 
 
 def test_the_exact_observer_step_is_the_closed_form_for_held_inputs():

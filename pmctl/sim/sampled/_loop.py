@@ -30,13 +30,14 @@ of the Python blocks.
 from __future__ import annotations
 
 import math
+import warnings
 
 import control as ct
 import numpy as np
 
 from ...blocks._block import check_params
 from ...blocks._checks import check_positive
-from ...blocks.stability import check_sampled_stability
+from ...blocks.stability import SamplingMarginWarning, UnanalysableLoop, check_sampled_stability
 from ..engine import CompiledLoop
 from ..simulate import SimulationError, rest_state
 from ._digital import DigitalBlocks, digital_names, plant_x_index, sample_pass
@@ -67,8 +68,20 @@ def record(output_map, signals):
     return terms.sum(axis=1)
 
 
+def _check_stability(sys, Ts, params, refuse):
+    """The stability check of ``simulate_sampled``: raise, or warn, for an unstable Ts."""
+    try:
+        check_sampled_stability(sys, Ts=Ts, params=params)
+    except UnanalysableLoop:
+        return              # a loop the linearisation does not cover runs unchecked
+    except ValueError as exc:
+        if refuse:
+            raise
+        warnings.warn(str(exc), SamplingMarginWarning, stacklevel=4)
+
+
 def run_sampled(sys, T, Ts, digital, sensor, x0, params, between, *, safety=None,
-                check_stability=True):
+                check_stability="warn"):
     """The sampled loop: ``between(loop, steps)`` gives the engine's integrator of an interval.
 
     The integrator is called as ``interval(t_k, t_k+1, x, held)`` and returns
@@ -77,8 +90,11 @@ def run_sampled(sys, T, Ts, digital, sensor, x0, params, between, *, safety=None
     T = check_positive("end time T", T, "s")
     Ts = check_positive("sample period Ts", Ts, "s")
     check_params(sys, params)
+    if check_stability not in ("warn", True, False):
+        raise ValueError(f"check_stability must be 'warn', True or False, got "
+                         f"{check_stability!r}")
     if check_stability:
-        check_sampled_stability(sys, Ts=Ts, params=params)
+        _check_stability(sys, Ts, params, refuse=check_stability is True)
     loop = CompiledLoop(sys)
     sys = loop.sys
     part = digital_part(loop, digital, Ts=Ts, params=params, safety=safety)

@@ -212,7 +212,7 @@ def compiled_part(part, compiled=None):
 
 def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None,
                           params=None, method=None, rtol=1e-10, atol=1e-12, compiled=None,
-                          safety=None, check_stability=False):
+                          safety=None, check_stability="warn"):
     """:func:`~pmctl.simulate_sampled` with only the continuous part between samples.
 
     Parameters
@@ -250,9 +250,8 @@ def simulate_sampled_fast(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0
     safety : mapping or True, optional
         Supervise the digital blocks as the generated C code does (see
         :func:`~pmctl.simulate_sampled`).
-    check_stability : bool, default False
-        Refuse a Ts at which the linearised loop is unstable (see
-        :func:`~pmctl.simulate_sampled`).
+    check_stability : {"warn", True, False}, default "warn"
+        Check Ts first (see :func:`~pmctl.simulate_sampled`).
 
     Returns
     -------

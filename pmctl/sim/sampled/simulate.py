@@ -215,7 +215,7 @@ def faulty_sensor(sensor=None, *, at, count=1, dx=0.0, dv=0.0, value=None):
 
 def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None, params=None,
                      method=None, rtol=1e-10, atol=1e-12, engine="fast", safety=None,
-                     check_stability=False):
+                     check_stability="warn"):
     """Simulate a loop with its controller and observer sampled every ``Ts`` (zero-order hold).
 
     Parameters
@@ -262,12 +262,16 @@ def simulate_sampled(sys, T=10.0, *, Ts=0.01, digital=None, sensor=None, x0=None
         Ts, or a mapping of limits (``{"v_max": 0.5}``). The response then gets
         ``controller_status`` and ``controller_cause`` per sample, equal to a
         compiled controller's (``digital=compiled``, which always supervises).
-    check_stability : bool, default False
-        First refuse (ValueError) a Ts at which the loop, linearised along its
-        reference, is unstable, and warn inside the margin
-        (:func:`pmctl.blocks.stability.check_sampled_stability`). Off by
-        default: the paper's loop at the paper's Ts = 10 ms is itself at the
-        limit (spectral radius 1.0008 with the default observer step).
+    check_stability : {"warn", True, False}, default "warn"
+        Check Ts first (:func:`pmctl.blocks.stability.check_sampled_stability`,
+        about 20 ms per call): a Ts at which the loop, linearised along its
+        reference, is unstable is a ValueError with True and a
+        :class:`~pmctl.blocks.stability.SamplingMarginWarning` with "warn", as
+        are the limit and a small margin; False skips it. A simulator must
+        also run the unstable loops that the paper's figures and the stability
+        maps show (the paper's loop on plant C2 at Ts = 10 ms has a spectral
+        radius of 1.21 at the reversals of eq. 54), so it warns by default;
+        :func:`~pmctl.codegen.generate_c` refuses.
 
     Returns
     -------
