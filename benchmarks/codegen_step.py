@@ -167,13 +167,16 @@ def main():
     for controller, real in CASES:
         loop = paper_loop(controller, "C2")
         if controller not in tables:
-            double = build(generate_c(loop, Ts=0.01, out_dir=folder / f"{controller}_sil"))
-            sil = simulate_sampled(loop, T=10.0, digital=double)
+            # the paper's Ts = 10 ms, which the stability check refuses on C2: this times
+            # the code, not the loop
+            double = build(generate_c(loop, Ts=0.01, out_dir=folder / f"{controller}_sil",
+                                      check_stability=False))
+            sil = simulate_sampled(loop, T=10.0, digital=double, check_stability=False)
             tables[controller] = [tuple(float(r[k]) for k in ("x", "v", "x_ref", "v_ref",
                                                                "a_ref"))
                                   for r in sil.controller_inputs]
         code = generate_c(loop, Ts=0.01, real=real, prefix=f"{controller}_{real}",
-                          out_dir=folder / f"{controller}_{real}")
+                          out_dir=folder / f"{controller}_{real}", check_stability=False)
         ns = c_step_ns(code, tables[controller], folder, args.calls, args.repeat, cc)
         (text, data, bss), _ = object_size(code, folder, cc)
         results[(controller, real)] = (ns, code)

@@ -237,19 +237,30 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
     ------
     ValueError
         For a block this generator does not know, a parameter out of its
-        range, Ts <= 0, an unknown ``real`` or a prefix that is no C identifier.
+        range, Ts <= 0, an unknown ``real``, a prefix that is no C identifier,
+        or (with ``check_stability``) a Ts at which the loop is unstable.
+
+    Warns
+    -----
+    pmctl.blocks.stability.SamplingMarginWarning
+        With ``check_stability``, for a Ts at the stability limit or within a
+        factor 2 of the largest stable one.
 
     Notes
     -----
     ``<prefix>_step`` does at a sample t_k what :func:`pmctl.simulate_sampled`
-    does with the Python blocks: the observer's estimate
+    does with the Python blocks (with ``safety=True``): the observer's estimate
     :math:`\hat\omega_k = z_k + c_1 e_k + c_2 (\dot e_k + e_k)`, the law's pressure
     :math:`P_k` (eq. 38, with the spring branch on which it lies, clipped to
-    [P_min, P_max]), then one forward-Euler step :math:`z_{k+1} = z_k + T_s
-    \dot z(z_k, P_k)` driven by the pressure applied (likewise the PID's
-    integrator and filter states). Where H1 = F1 - B1 v - K1 x <= 0 the Python
-    blocks raise ValueError; the C step returns ``<PREFIX>_H1_NOT_POSITIVE`` and
-    holds the last pressure.
+    [P_min, P_max]), then the observer's step :math:`z_{k+1} = z_k + T_s \varphi
+    \dot z(z_k, P_k)` driven by the pressure applied (:math:`\varphi = 1`,
+    forward Euler, or the exact factor of ``ndo(discretisation="zoh")``;
+    forward Euler for the PID's integrator and filter). Before that it checks
+    the sample (:mod:`pmctl.blocks.safety`): where an input is not finite or
+    not plausible, or H1 = F1 - B1 v - K1 x <= 0 (where the Python blocks raise
+    ValueError), it returns ``<PREFIX>_HELD``, holds the last pressure and keeps
+    the states; a non-finite result or too many held samples latch
+    ``<PREFIX>_FAULT`` and the safe pressure.
 
     Examples
     --------

@@ -187,3 +187,31 @@ def test_code_generated_without_the_stability_check_is_refused(tmp_path, fmpy): 
     assert checked.stability["spectral_radius"] < 1.0
     assert checked.stability["largest_stable_Ts"] == pytest.approx(0.00993, rel=0.01)
     assert type(checked).load(checked.directory).stability == checked.stability
+
+
+def test_a_latched_fault_reaches_the_importer_as_a_warning(build_dir, tmp_path,
+                                                           fmpy):  # noqa: F811
+    from fmpy import extract, read_model_description  # noqa: PLC0415
+    from fmpy.fmi2 import FMU2Slave  # noqa: PLC0415
+
+    code, path = _fmu("pbcndo", "double", build_dir, tmp_path)
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="rig")
+    fmu.instantiate(loggingOn=True, callbacks=None)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([vr[k] for k in ("x", "x_ref")], [0.02, 0.02])
+    fmu.exitInitializationMode()
+    statuses, returned = [], []
+    for k in range(12):                      # NaN readings: 9 held samples, then FAULT
+        fmu.setReal([vr["x"]], [float("nan")])
+        # the raw call, for its return value (FMPy's doStep drops it)
+        returned.append(fmu.fmi2DoStep(fmu.component, k * 0.01, 0.01, 1))
+        statuses.append(fmu.getInteger([vr["status"]])[0])
+    assert statuses == [1] * 9 + [2] * 3          # HELD, then the latched FAULT
+    assert returned == [0] * 9 + [1] * 3          # fmi2OK, then fmi2Warning
+    assert fmu.getReal([vr["P"]])[0] == code.params["safety.P_safe"]
+    fmu.terminate()
+    fmu.freeInstance()
