@@ -4,7 +4,8 @@ One module per block: the muscle and its load (:mod:`~pmctl.blocks.plant`),
 friction (:mod:`~pmctl.blocks.friction`, and Stribeck/LuGre in
 :mod:`~pmctl.blocks.friction_models`), the reference (eq. 54), the pressure
 valve, the controllers (PBC, PID, SMC, ADRC) and the observer (NDO).
-:mod:`~pmctl.blocks.stability` checks a sample period on the linearised sampled loop.
+:mod:`~pmctl.blocks.stability` checks a sample period on the linearised sampled loop, and
+:mod:`~pmctl.blocks.safety` holds the limits a sampled controller checks every sample against.
 :mod:`~pmctl.blocks.loops` wires them as Figure 2 does and
 :mod:`~pmctl.blocks.diagram` draws the wiring. Blocks read the model
 (:mod:`pmctl.model`) and nothing above it. Inputs, outputs and states are named
@@ -21,6 +22,7 @@ from .pbc import pbc_controller
 from .pid import DERIVATIVE_MODES, TUNED_GAINS, pid_controller
 from .plant import COEFFICIENT_BOUNDS, MASS_BOUND, muscle_plant
 from .reference import REFERENCE_SHAPES, reference
+from .safety import SAFETY_BOUNDS, SAFETY_DEFAULTS, safety_limits
 from .smc import smc_controller
 from .stability import (
     SampledStability,
@@ -37,6 +39,8 @@ __all__ = [
     "MASS_BOUND",
     "PERIOD",
     "REFERENCE_SHAPES",
+    "SAFETY_BOUNDS",
+    "SAFETY_DEFAULTS",
     "TUNED_GAINS",
     "SampledStability",
     "SamplingMarginWarning",
@@ -57,6 +61,7 @@ __all__ = [
     "plot_block_diagram",
     "pressure_valve",
     "reference",
+    "safety_limits",
     "sampled_stability",
     "smc_controller",
     "stribeck_friction",

@@ -165,3 +165,19 @@ def test_python_mirror_and_compiled_code_agree_on_a_fault(fault, discretisation,
     else:
         assert np.all(python.controller_status[200:200 + count] == expected)
         assert np.all(python.controller_status[200 + count:] == OK)
+
+
+@pytest.mark.parametrize("fault", [{"dx": 0.01}, {"value": math.nan, "count": 3},
+                                   {"value": math.nan, "count": 11}])
+def test_the_pid_mirror_agrees_with_its_compiled_code_on_a_fault(fault, tmp_path,
+                                                                 compiler):  # noqa: F811
+    loop = closed_loop("pid")
+    compiled = build(generate_c(loop, Ts=0.002, out_dir=tmp_path))   # stable to 5.6 ms
+    sensor = faulty_sensor(position_sensor(), at=300, **fault)
+    python = simulate_sampled(loop, T=1.0, Ts=0.002, sensor=sensor, safety=True)
+    sil = simulate_sampled(loop, T=1.0, Ts=0.002, sensor=sensor, digital=compiled)
+    P = [r.outputs[r.output_labels.index("P")] for r in (python, sil)]
+    assert np.array_equal(P[0], P[1])
+    assert np.array_equal(python.controller_status, sil.controller_status)
+    assert np.array_equal(python.controller_cause, sil.controller_cause)
+    assert (FAULT in python.controller_status) == (fault.get("count", 1) >= 10)

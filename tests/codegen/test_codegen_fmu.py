@@ -192,14 +192,27 @@ def test_code_generated_without_the_stability_check_is_refused(tmp_path, fmpy): 
 def test_a_latched_fault_reaches_the_importer_as_a_warning(build_dir, tmp_path,
                                                            fmpy):  # noqa: F811
     from fmpy import extract, read_model_description  # noqa: PLC0415
-    from fmpy.fmi2 import FMU2Slave  # noqa: PLC0415
+    from fmpy.fmi2 import (  # noqa: PLC0415
+        FMU2Slave,
+        defaultCallbacks,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
 
     code, path = _fmu("pbcndo", "double", build_dir, tmp_path)
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="rig")
-    fmu.instantiate(loggingOn=True, callbacks=None)
+    # a logger of our own that records the status of each message (FMPy's default one may
+    # still point at the logger of an earlier simulate_fmu, which is gone)
+    logged = []
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg:
+                                              logged.append(status))
+    callbacks.allocateMemory = defaultCallbacks.allocateMemory
+    callbacks.freeMemory = defaultCallbacks.freeMemory
+    fmu.instantiate(loggingOn=False, callbacks=callbacks)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.setReal([vr[k] for k in ("x", "x_ref")], [0.02, 0.02])
@@ -211,7 +224,8 @@ def test_a_latched_fault_reaches_the_importer_as_a_warning(build_dir, tmp_path,
         returned.append(fmu.fmi2DoStep(fmu.component, k * 0.01, 0.01, 1))
         statuses.append(fmu.getInteger([vr["status"]])[0])
     assert statuses == [1] * 9 + [2] * 3          # HELD, then the latched FAULT
-    assert returned == [0] * 9 + [1] * 3          # fmi2OK, then fmi2Warning
+    assert returned == [0] * 9 + [1] * 3          # fmi2OK, then fmi2Warning ...
+    assert logged == [1] * 3                      # ... each with a message in the log
     assert fmu.getReal([vr["P"]])[0] == code.params["safety.P_safe"]
     fmu.terminate()
     fmu.freeInstance()
