@@ -147,16 +147,9 @@ def test_python_mirror_and_compiled_code_agree_on_a_fault(fault, discretisation,
                                                            compiler):  # noqa: F811
     """simulate_sampled(safety=True) and the compiled code: same pressures, statuses, causes."""
     loop = closed_loop(pbc_controller(), observer=ndo(discretisation=discretisation))
-    compiled = build(generate_c(loop, Ts=0.005, out_dir=tmp_path))
-    sensor = faulty_sensor(position_sensor(), at=200, **fault)
-    python = simulate_sampled(loop, T=2.0, Ts=0.005, sensor=sensor, safety=True)
-    sil = simulate_sampled(loop, T=2.0, Ts=0.005, sensor=sensor, digital=compiled)
-    P = [r.outputs[r.output_labels.index("P")] for r in (python, sil)]
-    assert np.array_equal(P[0], P[1])
-    assert np.array_equal(python.controller_status, sil.controller_status)
-    assert np.array_equal(python.controller_cause, sil.controller_cause)
-    assert np.all(np.isfinite(P[0]))
-    assert np.all((P[0] >= 0.0) & (P[0] <= 600e3))
+    python, P = _mirror_and_code(loop, 0.005, 2.0, 200, fault, tmp_path)
+    assert np.all(np.isfinite(P))
+    assert np.all((P >= 0.0) & (P <= 600e3))
     expected = {"dx": HELD, "dv": HELD, "value": HELD}[next(iter(fault))]
     count = fault.get("count", 1)
     if count >= 10:                      # held_max = 10 rejections in a row: a fault
@@ -171,13 +164,22 @@ def test_python_mirror_and_compiled_code_agree_on_a_fault(fault, discretisation,
                                    {"value": math.nan, "count": 11}])
 def test_the_pid_mirror_agrees_with_its_compiled_code_on_a_fault(fault, tmp_path,
                                                                  compiler):  # noqa: F811
-    loop = closed_loop("pid")
-    compiled = build(generate_c(loop, Ts=0.002, out_dir=tmp_path))   # stable to 5.6 ms
-    sensor = faulty_sensor(position_sensor(), at=300, **fault)
-    python = simulate_sampled(loop, T=1.0, Ts=0.002, sensor=sensor, safety=True)
-    sil = simulate_sampled(loop, T=1.0, Ts=0.002, sensor=sensor, digital=compiled)
+    # at 2 ms: the PID loop is stable up to 5.6 ms
+    python, _ = _mirror_and_code(closed_loop("pid"), 0.002, 1.0, 300, fault, tmp_path)
+    assert (FAULT in python.controller_status) == (fault.get("count", 1) >= 10)
+
+
+def _mirror_and_code(loop, Ts, T, at, fault, tmp_path):
+    """The Python mirror's run with the fault at sample ``at``, checked equal to the C code's.
+
+    Returns the mirror's response and its pressure [Pa].
+    """
+    compiled = build(generate_c(loop, Ts=Ts, out_dir=tmp_path))
+    sensor = faulty_sensor(position_sensor(), at=at, **fault)
+    python = simulate_sampled(loop, T=T, Ts=Ts, sensor=sensor, safety=True)
+    sil = simulate_sampled(loop, T=T, Ts=Ts, sensor=sensor, digital=compiled)
     P = [r.outputs[r.output_labels.index("P")] for r in (python, sil)]
     assert np.array_equal(P[0], P[1])
     assert np.array_equal(python.controller_status, sil.controller_status)
     assert np.array_equal(python.controller_cause, sil.controller_cause)
-    assert (FAULT in python.controller_status) == (fault.get("count", 1) >= 10)
+    return python, P[0]
