@@ -7,7 +7,9 @@
 - :mod:`~pmctl.studies.scoring` and :mod:`~pmctl.studies.evaluation`: the
   objective, its constraints and rigs, and the runs that evaluate it;
 - :mod:`pmctl.studies.comparison`: six designs tuned by one procedure and
-  scored on fresh plants.
+  scored on fresh plants;
+- :mod:`~pmctl.studies.glitch`: :func:`glitch_study`, the supervised sampled
+  loop through one bad sensor sample.
 
 Studies run the simulators of :mod:`pmctl.sim`; the paper's figures
 (:mod:`pmctl.paper`) draw their results.
@@ -22,17 +24,20 @@ from .evaluation import (
     run_plants,
     run_sampled_members,
 )
+from .glitch import GLITCHES, GlitchRow, glitch_study
 from .montecarlo import draw_plants, monte_carlo, plot_rms_distribution, run_members, sweep
 from .scoring import IDEAL_RIG, REALISTIC_RIG, Constraints, Objective, PlantSet, Rig
 from .tuning import HAND_TUNED_PID, TUNED_PID, PIDTuning, TuningResult, pid_poles, tune, tune_pid
 
 __all__ = [
+    "GLITCHES",
     "HAND_TUNED_PID",
     "IDEAL_RIG",
     "REALISTIC_RIG",
     "TUNED_PID",
     "X_OP",
     "Constraints",
+    "GlitchRow",
     "Objective",
     "PIDTuning",
     "PlantScores",
@@ -41,6 +46,7 @@ __all__ = [
     "TuningResult",
     "draw_plants",
     "evaluate",
+    "glitch_study",
     "loop_poles",
     "monte_carlo",
     "pid_poles",
