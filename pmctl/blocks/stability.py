@@ -2,7 +2,7 @@ r"""Linearised stability of a sampled loop: whether a sample period is stable at
 
 :func:`pmctl.simulate_sampled` and the generated C code run the digital blocks (controller,
 observer) at t_k = k Ts, hold their outputs over [t_k, t_k+1) and step their states by
-z_k+1 = z_k + Ts phi f(t_k, z_k, u_k) (phi from :func:`pmctl.blocks._block.hold_factors`),
+z_k+1 = z_k + Ts phi f(t_k, z_k, u_k) (phi from ``pmctl.blocks._block.hold_factors``),
 while the plant and a valve run in continuous time. Linearised at a point of the
 reference, one period is a map xi_k+1 = A_d xi_k, stable there when the spectral radius of
 A_d is below 1. :func:`sampled_stability` computes it along the reference, with the largest
@@ -120,7 +120,7 @@ class SampledStability:
 
     @property
     def stable(self) -> bool:
-        """Whether the spectral radius is at most 1 + :data:`TOLERANCE` (True with no point)."""
+        """Whether the spectral radius is at most 1 + ``TOLERANCE`` (True with no point)."""
         return not self.spectral_radius > 1.0 + TOLERANCE
 
     @property
@@ -423,7 +423,7 @@ def sampled_stability(system, observer=None, *, Ts, params=None, points=16):
         Parameter overrides keyed ``"<block>.<name>"``.
     points : int, default 16
         Number of points, evenly over one period of the reference from t = 0 (2 pi / omega
-        for a sine) or over :data:`WINDOW` = 10 s for any other reference.
+        for a sine) or over ``WINDOW`` = 10 s for any other reference.
 
     Returns
     -------
@@ -517,7 +517,7 @@ def check_sampled_stability(system, observer=None, *, Ts, params=None, warn_marg
     Raises
     ------
     ValueError
-        When the spectral radius exceeds 1 + :data:`REFUSAL` (1.01) at some point, naming
+        When the spectral radius exceeds 1 + ``REFUSAL`` (1.01) at some point, naming
         Ts, the loop, the spectral radius, the time along the reference and the largest
         stable Ts; or for the errors of :func:`sampled_stability`.
 

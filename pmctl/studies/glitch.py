@@ -73,8 +73,8 @@ def glitch_study(periods=(0.001, 0.005, 0.01), glitches=None, *, t_glitch=5.0, s
 
     Parameters
     ----------
-    periods : tuple of float, default 1, 5 and 10 ms
-        Sample periods [s].
+    periods : tuple of float, optional
+        Sample periods [s]; default 1, 5 and 10 ms.
     glitches : mapping, optional
         Name -> :func:`~pmctl.sim.sampled.faulty_sensor` arguments; default
         :data:`GLITCHES`.

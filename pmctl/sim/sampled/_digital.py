@@ -82,7 +82,7 @@ class DigitalBlocks:
     -----
     At t_k the blocks' outputs are computed and held; their states advance by
     z_k+1 = z_k + Ts phi f(t_k, z_k, u_k), with phi = 1 (forward Euler) or the
-    zero-order-hold factor of :func:`pmctl.blocks._block.hold_factors`. Works
+    zero-order-hold factor of ``pmctl.blocks._block.hold_factors``. Works
     on one state (nstates,) or on a batch (nstates, N).
     """
 

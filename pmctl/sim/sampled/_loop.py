@@ -20,7 +20,7 @@ A digital part has
 controller and observer): evaluated at the sample, their states stepped to
 the next sample exactly for held inputs where the block allows it (the
 observer's ``discretisation="zoh"``), else by forward Euler
-(:func:`pmctl.blocks._block.hold_factors`). A ``digital=`` object with a method
+(``pmctl.blocks._block.hold_factors``). A ``digital=`` object with a method
 ``sampled_part(loop, Ts=, params=, sample_pass=)`` supplies its own part, and
 is handed :func:`sample_pass` to evaluate the loop's other blocks:
 :class:`pmctl.codegen.CompiledController` does, with the compiled step in place

@@ -1,7 +1,7 @@
 """The supervised digital part: the generated C code's fault handling, in Python.
 
 ``simulate_sampled(loop, safety=...)`` runs the loop's controller and observer
-as :class:`~pmctl.sim.sampled._loop.DigitalBlocks` does, but checks every sample
+as ``pmctl.sim.sampled._digital.DigitalBlocks`` does, but checks every sample
 as the generated ``<prefix>_step`` does (:mod:`pmctl.blocks.safety`): a sample
 whose inputs are not finite or not plausible, or where the law is undefined,
 holds the last outputs and does not step the states (``HELD``); a step that
