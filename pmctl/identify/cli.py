@@ -73,6 +73,7 @@ def run(args):
         if args.mass and len(args.mass) not in (1, len(args.dynamic)):
             raise ValueError(f"--mass takes one value or one per --dynamic file "
                              f"({len(args.dynamic)}), got {len(args.mass)}")
+        _check_outputs(args.out, args.plot)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             static = fit_static(args.static, spring=args.spring, columns=args.columns,
@@ -93,6 +94,24 @@ def run(args):
         print(f"warning: {warning.message}")
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+def _check_outputs(out, plot):
+    """Refuse, before anything is fitted or written, an output that cannot be written."""
+    from pathlib import Path  # noqa: PLC0415
+
+    from matplotlib.figure import Figure  # noqa: PLC0415
+
+    for option, path in (("--out", out), ("--plot", plot)):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise ValueError(f"{option} {path}: the folder {Path(path).resolve().parent} does "
+                             "not exist")
+    if plot is not None:
+        formats = Figure().canvas.get_supported_filetypes()
+        suffix = Path(plot).suffix.lower().lstrip(".")
+        if suffix not in formats:
+            raise ValueError(f"--plot {plot}: unknown image format {suffix or '(none)'!r}; "
+                             f"use one of {', '.join(sorted(formats))}")
 
 
 def _report(static, dynamic):

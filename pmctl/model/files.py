@@ -215,16 +215,48 @@ def load_coefficients(path) -> CoefficientSet:
         if entry.get("unit", COEFFICIENT_UNITS[key]) != COEFFICIENT_UNITS[key]:
             raise ValueError(f"coefficient file {path}: {key} must be in "
                              f"{COEFFICIENT_UNITS[key]}, got {entry['unit']!r}")
-        values[key] = entry["value"]
+        values[key] = _number(path, f"coefficients.{key}.value", entry["value"])
     extra = sorted(set(entries) - set(COEFFICIENT_KEYS))
     if extra:
         raise ValueError(f"coefficient file {path}: unknown coefficient {extra[0]!r}")
+    pressure_range = document.get("pressure_range_Pa")
+    if pressure_range is not None:
+        if not isinstance(pressure_range, list) or len(pressure_range) != 2:
+            raise ValueError(f"coefficient file {path}: pressure_range_Pa must be a list of two "
+                             f"pressures [Pa], got {_json_kind(pressure_range)}")
+        pressure_range = [_number(path, f"pressure_range_Pa[{i}]", p)
+                          for i, p in enumerate(pressure_range)]
+    provenance = document.get("provenance", {})
+    if not isinstance(provenance, dict):
+        raise ValueError(f"coefficient file {path}: provenance must be an object (a mapping), "
+                         f"got {_json_kind(provenance)}")
     try:
-        return CoefficientSet(values, pressure_range=document.get("pressure_range_Pa"),
-                              provenance={**document.get("provenance", {}), "file": str(path),
+        return CoefficientSet(values, pressure_range=pressure_range,
+                              provenance={**provenance, "file": str(path),
                                           "sha256": file_sha256(path)})
     except ValueError as exc:
         raise ValueError(f"coefficient file {path}: {exc}") from None
+
+
+def _json_kind(value):
+    """What a JSON value is, for a message: ``a string ('5043.33')``, ``true``, ``a list``."""
+    if isinstance(value, bool):
+        return json.dumps(value)
+    if isinstance(value, str):
+        return f"a string ({value!r:.40})"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "an object"
+    return "null" if value is None else repr(value)
+
+
+def _number(path, key, value):
+    """``value`` if it is a JSON number (not a bool, a string or a list), else a ValueError."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"coefficient file {path}: {key} must be a number, got "
+                         f"{_json_kind(value)}")
+    return float(value)
 
 
 def coefficients_argument(text: str, option: str = "--coeffs"):

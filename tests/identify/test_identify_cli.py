@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 from pmctl import TABLE1, load_coefficients
+from pmctl.cli import main
 from pmctl.identify import excitation_profile, synthetic_record, synthetic_static
 
 
@@ -76,3 +78,22 @@ def test_bad_files_are_one_line_and_exit_2(files, args, message):
     lines = proc.stderr.splitlines()
     assert len(lines) == 1, proc.stderr
     assert message in lines[0]
+
+
+@pytest.mark.parametrize(("option", "value", "message"), [
+    ("--plot", "fit.jpgg", r"--plot .*fit.jpgg: unknown image format 'jpgg'; use one of .*png"),
+    ("--plot", "fit", r"unknown image format '\(none\)'"),
+    ("--plot", "missing/fit.png", r"--plot missing/fit.png: the folder .* does not exist"),
+    ("--out", "missing/muscle.json", r"--out missing/muscle.json: the folder .* does not exist"),
+])
+def test_an_output_that_cannot_be_written_is_refused_before_anything_is(
+        files, tmp_path, monkeypatch, capsys, option, value, message):
+    monkeypatch.chdir(tmp_path)
+    args = {"--out": "muscle.json", "--plot": None, option: value}
+    argv = ["identify", "--static", str(files / "static.csv"), "--units", "P=kPa,x=mm"]
+    argv += [word for key, v in args.items() if v is not None for word in (key, v)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert re.search(message, err[0]), err[0]
+    assert list(tmp_path.iterdir()) == []              # nothing written

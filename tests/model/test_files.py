@@ -73,6 +73,34 @@ def test_wrong_unit_and_bad_values_are_rejected(tmp_path):
         coefficients_argument(str(tmp_path / "missing.json"))
 
 
+@pytest.mark.parametrize(("where", "value", "message"), [
+    (("coefficients", "F1", "value"), True, r"coefficients.F1.value must be a number, got true"),
+    (("coefficients", "Km0", "value"), "5043.33",
+     r"coefficients.Km0.value must be a number, got a string \('5043.33'\)"),
+    (("coefficients", "B0i", "value"), [1.0],
+     r"coefficients.B0i.value must be a number, got a list"),
+    (("coefficients", "B0d", "value"), None, r"coefficients.B0d.value must be a number, got null"),
+    (("provenance",), ["a", "b"], r"provenance must be an object \(a mapping\), got a list"),
+    (("provenance",), "lab", r"provenance must be an object \(a mapping\), got a string"),
+    (("pressure_range_Pa",), [1e5], r"pressure_range_Pa must be a list of two pressures"),
+    (("pressure_range_Pa",), [1e5, "4e5"], r"pressure_range_Pa\[1\] must be a number"),
+    (("pressure_range_Pa",), {"low": 1e5}, r"pressure_range_Pa must be a list of two"),
+])
+def test_a_value_of_the_wrong_json_type_is_named_in_one_line(tmp_path, where, value, message):
+    """A bool, a string or a list where a number or a mapping belongs is an error, not a value."""
+    path = save_coefficients("C", tmp_path / "c.json", pressure_range=(1e5, 4e5))
+    document = json.loads(path.read_text())
+    holder = document
+    for key in where[:-1]:
+        holder = holder[key]
+    holder[where[-1]] = value
+    path.write_text(json.dumps(document))
+    with pytest.raises(ValueError, match=message) as error:
+        load_coefficients(path)
+    assert str(path) in str(error.value)
+    assert "\n" not in str(error.value)
+
+
 def test_pressure_warnings_use_the_band_the_coefficients_were_identified_over():
     table1 = simulate(closed_loop("pbcndo"), T=2.0)
     assert table1.pressure_range == (150e3, 420e3)
