@@ -18,7 +18,7 @@ its provenance. :func:`excitation` designs the pressure profile to play;
 record from a known muscle, to try it all before the rig exists.
 """
 
-from ._stats import CORRELATION_LIMIT, Estimates, IdentifiabilityWarning
+from ._stats import CORRELATION_LIMIT, FIT_TOLERANCE, Estimates, FitWarning, IdentifiabilityWarning
 from .data import read_measurements
 from .dynamic import DEFAULT_FREE, DynamicFit, Validation, fit_dynamic
 from .excitation import EXCITATIONS, excitation, excitation_profile
@@ -35,10 +35,12 @@ __all__ = [
     "CORRELATION_LIMIT",
     "DEFAULT_FREE",
     "EXCITATIONS",
+    "FIT_TOLERANCE",
     "RIG_NOISE",
     "SPRING_LAWS",
     "DynamicFit",
     "Estimates",
+    "FitWarning",
     "IdentifiabilityWarning",
     "StaticFit",
     "Validation",

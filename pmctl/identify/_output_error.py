@@ -340,6 +340,9 @@ def _pressure_noise_part(problem, solution, pseudo, Jw, noise, smooth, cutoff, r
 def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, fixed=None):
     """Covariance of all parameters of ``solution`` (coefficients, then initial states).
 
+    Returns the covariance, the degrees of freedom and s^2, the white part of the residual
+    in units of the position noise estimated from the records (about 1 where the model fits).
+
     ``noise`` is each record's pressure-noise standard deviation [Pa] (0: none),
     ``smooth(values, t)`` the fit's pressure filter (along the last axis) and
     ``cutoff`` its cutoff [Hz]; ``realisations`` None propagates the filtered noise's
@@ -392,4 +395,4 @@ def covariance(problem, solution, *, noise, smooth, cutoff, realisations, seed, 
         extra += (pseudo @ E) @ (pseudo @ E).T
         explained += float(np.sum((solution.weigh(E) - Jw @ (pseudo @ E)) ** 2))
     s2 = max(rss - explained, 0.0) / max(dimensions, 1.0)
-    return s2 * position + extra, dof
+    return s2 * position + extra, dof, s2

@@ -13,6 +13,19 @@ from scipy import stats
 CORRELATION_LIMIT = 0.99
 
 
+class FitWarning(UserWarning):
+    """A fit whose residual is far beyond the noise of its data: the model does not fit them."""
+
+
+#: A fit is flagged (``fit.ok`` False) when the white part of its residual exceeds this many
+#: times the position noise estimated from the records.
+FIT_TOLERANCE = 3.0
+#: Least position noise [m] a fit is judged against (0.1 um, below any muscle rig's sensor; the
+#: replay's own error is about 2e-9 m at 2 ms steps), so that a noise-free record is not
+#: flagged for the integrator's rounding.
+NOISE_FLOOR = 1e-7
+
+
 class IdentifiabilityWarning(UserWarning):
     """Two fitted coefficients are so correlated that the data cannot tell them apart."""
 

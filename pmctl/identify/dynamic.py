@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,7 +86,14 @@ from ._output_error import (
     solve,
 )
 from ._pressure_noise import whitening
-from ._stats import Estimates, warn_correlated, warn_undetermined
+from ._stats import (
+    FIT_TOLERANCE,
+    NOISE_FLOOR,
+    Estimates,
+    FitWarning,
+    warn_correlated,
+    warn_undetermined,
+)
 from .data import read_measurements
 from .provenance import source_entry
 from .static import StaticFit
@@ -148,6 +156,11 @@ class DynamicFit:
         Stacked simulations the least squares ran.
     x_fitted : list of numpy.ndarray
         The fitted model's contraction [m] at each record's sample times.
+    position_noise : tuple of float
+        Position noise [m] estimated from each record (its smoothed-out part).
+    noise_ratio : float
+        The white part of the residual (what the pressure noise does not explain)
+        over the position noise, floored at 0.1 um: about 1 where the model fits.
     """
 
     coeffs: CoefficientSet
@@ -159,8 +172,15 @@ class DynamicFit:
     pressure_noise: tuple
     simulations: int
     x_fitted: list = field(repr=False)
+    position_noise: tuple = ()
+    noise_ratio: float = math.nan
     _problem: Problem = field(init=False, repr=False, default=None)
     _solution: object = field(init=False, repr=False, default=None)
+
+    @property
+    def ok(self) -> bool:
+        """Whether the model fits: ``noise_ratio`` at most :data:`FIT_TOLERANCE` (3)."""
+        return bool(self.noise_ratio <= FIT_TOLERANCE)
 
     @property
     def stderr(self) -> dict:
@@ -513,7 +533,7 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
                          whitening=weights, states=solution.values[n_free:])
         runs += solution.runs
     coeff_values = solution.values[:n_free]
-    cov, dof = covariance(problem, solution, noise=noise, smooth=smooth,
+    cov, dof, s2 = covariance(problem, solution, noise=noise, smooth=smooth,
                           cutoff=pressure_cutoff,
                           realisations=_draws(realisations, pressure_cutoff, data), seed=seed,
                           fixed=_fixed_uncertainty(static, free, ties))
@@ -537,8 +557,18 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
                     "dynamic_masses_kg": masses.tolist(),
                     "dynamic_residual_rms_m": rms_all,
                     "fitted": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")})
+    sigma = np.asarray(problem.sigma_x, float)
+    ratio = math.sqrt(s2 * np.mean(sigma**2) / np.mean(np.maximum(sigma, NOISE_FLOOR) ** 2))
     result = DynamicFit(coeffs, est, rms_all, tuple(rms), states, pressure_cutoff,
-                        tuple(noise), runs, fitted)
+                        tuple(noise), runs, fitted, tuple(float(s) for s in sigma), ratio)
+    if not result.ok:
+        warnings.warn(
+            f"the model does not fit the records: residual RMS {1e6 * rms_all:.3g} um, its "
+            f"white part {ratio:.3g} times the position noise estimated from the records "
+            f"({', '.join(f'{1e6 * s:.3g}' for s in sigma)} um; more than {FIT_TOLERANCE:g} "
+            "flags a fit); likely causes: the units or columns of a file, slack points "
+            "(force <= 0), the mass, the spring law, or a pressure filter that deforms steps "
+            "(pressure_cutoff=None)", FitWarning, stacklevel=2)
     object.__setattr__(result, "_problem", problem)
     object.__setattr__(result, "_solution", solution)
     return result

@@ -20,7 +20,9 @@ from pmctl import (
     simulate,
 )
 from pmctl.identify import (
+    FIT_TOLERANCE,
     RIG_NOISE,
+    FitWarning,
     IdentifiabilityWarning,
     excitation_profile,
     fit_dynamic,
@@ -42,6 +44,8 @@ def test_noise_free_records_give_table1_damping_to_1e_6():
     for key in DAMPING:
         assert fit.coeffs[key] == pytest.approx(TABLE1["C"][key], rel=1e-6), key
     assert fit.residual_rms < 1e-9
+    assert fit.ok                                 # judged against the 0.1 um floor
+    assert fit.noise_ratio < 0.01
 
 
 @pytest.mark.slow
@@ -76,6 +80,10 @@ def test_noisy_fit_is_honest_and_predicts_a_held_out_record(noisy_fit):
     # the pressure noise is accounted for: the residual is the position noise and what
     # 1 kPa of pressure noise moves the model by, not model error
     assert fit.pressure_noise == pytest.approx((1e3, 1e3), rel=0.05)
+    # what the pressure noise does not explain is the 10 um of position noise, no more
+    assert fit.position_noise == pytest.approx((10e-6, 10e-6), rel=0.05)
+    assert fit.ok
+    assert fit.noise_ratio == pytest.approx(1.0, abs=0.1)
     profile = excitation_profile("steps", (100e3, 600e3), T=20.0, dt=1e-3, seed=5,
                                  bandwidth=0.2, settle=0.5)
     held = synthetic_record(coeffs, profile, M=mass, noise=RIG_NOISE, seed=99, rtol=NOISY_RTOL)
@@ -99,6 +107,24 @@ def test_damping_only_fit_carries_the_static_uncertainty():
     assert tight.coeffs["B0i"] == wide.coeffs["B0i"]           # same fit, other intervals
     for key in ("B0i", "B0d"):
         assert wide.stderr[key] > 3 * tight.stderr[key]
+
+
+@pytest.mark.slow
+def test_a_fit_that_does_not_fit_says_so():
+    """A mass 1 % off: the residual is tens of times the position noise, and the fit is flagged."""
+    profile = excitation_profile("triangle", (150e3, 400e3), T=6.0, dt=4e-3, bandwidth=0.5,
+                                 settle=0.2)
+    record = synthetic_record("C", profile, M=3.0, noise={"x": 10e-6}, seed=1)
+    right = fit_dynamic(record, M=3.0, static="C", free=("B0i", "B0d"), pressure_cutoff=None)
+    assert right.ok
+    assert right.noise_ratio == pytest.approx(1.0, abs=0.1)
+    with pytest.warns(FitWarning, match=r"does not fit the records: residual RMS .* um, its "
+                                        r"white part .* times the position noise .*the mass"):
+        wrong = fit_dynamic(record, M=3.1, static="C", free=("B0i", "B0d"),
+                            pressure_cutoff=None)
+    assert not wrong.ok
+    assert wrong.noise_ratio > FIT_TOLERANCE
+    assert wrong.residual_rms > 3 * right.residual_rms
 
 
 def test_a_record_without_deflation_cannot_identify_the_deflation_damping():
