@@ -103,7 +103,11 @@ def test_damping_only_fit_carries_the_static_uncertainty():
     loose = dataclasses.replace(exact, estimates=dataclasses.replace(
         exact.estimates, covariance=exact.estimates.covariance * 1e10))
     kw = {"M": 3.0, "free": ("B0i", "B0d"), "pressure_cutoff": None}
-    tight, wide = (fit_dynamic(record, static=s, **kw) for s in (exact, loose))
+    # the static fit has no damping, so B1i and B1d are held at 0 where Table 1 has them:
+    # the model cannot fit the record to its noise (3.7 times it), and says so
+    with pytest.warns(FitWarning, match="does not fit"):
+        tight, wide = (fit_dynamic(record, static=s, **kw) for s in (exact, loose))
+    assert not tight.ok
     assert tight.coeffs["B0i"] == wide.coeffs["B0i"]           # same fit, other intervals
     for key in ("B0i", "B0d"):
         assert wide.stderr[key] > 3 * tight.stderr[key]
