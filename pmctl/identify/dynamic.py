@@ -449,7 +449,9 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     ------
     ValueError
         Bad records, a mass per record that does not match, an unknown free
-        coefficient, or fewer samples than parameters.
+        coefficient, fewer samples than parameters, or force and spring
+        coefficients freed on records at one mass without the static points
+        (they cannot tell F from K x there).
 
     Warns
     -----
@@ -507,6 +509,7 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
                          f"{pressure_cutoff!r}")
     filtered = [_filtered(d, pressure_cutoff) for d in data]
     refits_static = isinstance(static, StaticFit) and any(k in _STATIC_KEYS for k in free)
+    _check_identifiable(free, refits_static, masses)
     problem = Problem(
         filtered, masses, float(g), base, free, damping, float(v_blend), float(max_step), ties,
         np.array([max(position_noise_level(d["x"], d["t"]), 1e-12) for d in data]),
@@ -572,6 +575,19 @@ def fit_dynamic(records, *, M, g=9.81, static=None, free=DEFAULT_FREE, start=Non
     object.__setattr__(result, "_problem", problem)
     object.__setattr__(result, "_solution", solution)
     return result
+
+
+def _check_identifiable(free, refits_static, masses):
+    """Refuse force and spring terms freed on records at one mass without the static points.
+
+    At one mass the records trace one equilibrium F(P) - K(P) x = M g, along which the force
+    and the spring terms trade against each other.
+    """
+    spring_free = [k for k in free if k in _STATIC_KEYS]
+    if spring_free and not refits_static and len(set(masses.tolist())) < 2:
+        raise ValueError(f"freeing {', '.join(spring_free)} needs records at two or more "
+                         f"masses, or the static test in the fit (static=fit_static(...)); "
+                         f"these {masses.size} record(s) all carry {masses[0]:g} kg")
 
 
 def _pressure_range(static, data):

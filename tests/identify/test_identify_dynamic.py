@@ -173,3 +173,11 @@ def test_pbcndo_designed_on_fitted_coefficients_tracks_like_one_designed_on_the_
         return metrics(simulate(loop, T=10.0))["rms_error"]
 
     assert rms(fit.coeffs) == pytest.approx(rms(coeffs), rel=0.10)
+
+
+def test_spring_terms_freed_on_one_mass_without_the_static_points_are_refused():
+    """At one mass the records trace one equilibrium: F and K x trade against each other."""
+    record = {k: v[:500] for k, v in records(-1)[0].items()}
+    with pytest.raises(ValueError, match=r"freeing F1, Km0 needs records at two or more masses, "
+                                         r"or the static test in the fit .* all carry 3 kg"):
+        fit_dynamic([record, record], M=3.0, static="C", free=("B0i", "F1", "Km0"))
