@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CONTROLLER_LAWS", "controller_parts"]
+__all__ = ["CONTROLLER_LAWS", "controller_parts", "step_inputs"]
 
 #: Block laws (``block.pmctl_block.options["law"]``) code can be generated for, with the
 #: observer laws each may be combined with.
@@ -28,6 +28,32 @@ class Part:
     @property
     def name(self):
         return self.block.name
+
+
+def step_inputs(steps, u_all):
+    """What the generated step reads at a sample, from the inputs of the loop's digital steps.
+
+    Parameters
+    ----------
+    steps : list
+        The controller's step, then the observer's if any
+        (:class:`pmctl.sim.engine.CompiledLoop` steps).
+    u_all : numpy.ndarray
+        Every block's inputs after a sample pass.
+
+    Returns
+    -------
+    dict
+        ``x`` [m], ``v`` [m/s], ``x_ref`` [m], ``v_ref`` [m/s], ``a_ref``
+        [m/s^2], as floats: the controller's reading where both blocks read a
+        signal, 0 for one that no block reads.
+    """
+    signals = dict.fromkeys(_MEASURED, 0.0)
+    for step in reversed(steps):               # the controller's reading wins
+        u = u_all[step.inputs]
+        signals.update((label, float(u[i])) for i, label in
+                       enumerate(step.block.input_labels) if label in signals)
+    return signals
 
 
 def _law(block):

@@ -182,11 +182,10 @@ def _identifier(what, name):
     return name
 
 
-def _describe(info, local):
+def _describe(bounds, local):
     if local in COEFFICIENT_KEYS:
         return COEFFICIENT_UNITS[local], f"Table 1 coefficient {local}"
-    bound = info.bounds[local]
-    return bound.unit, bound.what
+    return bounds[local].unit, bounds[local].what
 
 
 def _member(prefix, name, unit, text, width):
@@ -288,17 +287,14 @@ def generate_c(controller, observer=None, *, Ts, prefix="pmctl_ctrl", real="doub
         _identifier("block name", part.name)
     values = {"Ts": Ts}
     units, descriptions = {"Ts": "s"}, {"Ts": "sample period"}
-    for part in parts:
-        for local, value in part.local.items():
-            key = f"{part.name}.{local}"
-            values[key] = value
-            units[key], descriptions[key] = _describe(part.info, local)
     limits = safety_limits(Ts, parts[0].local["P_min"], parts[0].local["P_max"],
                            **dict(safety or {}))
-    for local, value in limits.items():
-        key = f"safety.{local}"
-        values[key] = value
-        units[key], descriptions[key] = SAFETY_BOUNDS[local].unit, SAFETY_BOUNDS[local].what
+    for group, local_values, bounds in [*((p.name, p.local, p.info.bounds) for p in parts),
+                                        ("safety", limits, SAFETY_BOUNDS)]:
+        for local, value in local_values.items():
+            key = f"{group}.{local}"
+            values[key] = value
+            units[key], descriptions[key] = _describe(bounds, local)
     states = []
     for part in parts:
         for label in part.block.state_labels:
@@ -474,25 +470,21 @@ def _render(code, parts):
 
 def _documentation(code, parts):
     p = code.prefix
-    structs, members = [], []
+    groups = []
     for part in parts:
-        keys = [k for k in code.params if k.startswith(f"{part.name}.")]
-        width = max(len(k.partition(".")[2]) for k in keys)
-        rows = "".join(_member(p, k.partition(".")[2], code.units[k], code.descriptions[k],
-                               width) for k in keys)
         options = ", ".join(f"{k} {v!r}" for k, v in part.info.options.items() if k != "law")
-        structs.append(f'/* Parameters of block "{part.name}" (pmctl {part.law}'
-                       f'{", " + options if options else ""}). */\n'
-                       f"typedef struct {{\n{rows}}} {p}_{part.name}_params;\n\n")
-        members.append(f"    {p}_{part.name}_params {part.name};\n")
-    keys = [k for k in code.params if k.startswith("safety.")]
-    width = max(len(k.partition(".")[2]) for k in keys)
-    rows = "".join(_member(p, k.partition(".")[2], code.units[k] or "-", code.descriptions[k],
-                           width) for k in keys)
-    structs.append("/* What a sample must satisfy to be used, and what a fault commands\n"
-                   " * (pmctl.blocks.safety). */\n"
-                   f"typedef struct {{\n{rows}}} {p}_safety_params;\n\n")
-    members.append(f"    {p}_safety_params safety;\n")
+        groups.append((part.name, f'Parameters of block "{part.name}" (pmctl {part.law}'
+                                  f'{", " + options if options else ""}).'))
+    groups.append(("safety", "What a sample must satisfy to be used, and what a fault "
+                             "commands\n * (pmctl.blocks.safety)."))
+    structs, members = [], []
+    for group, comment in groups:
+        keys = [k for k in code.params if k.startswith(f"{group}.")]
+        width = max(len(k.partition(".")[2]) for k in keys)
+        rows = "".join(_member(p, k.partition(".")[2], code.units[k] or "-",
+                               code.descriptions[k], width) for k in keys)
+        structs.append(f"/* {comment} */\ntypedef struct {{\n{rows}}} {p}_{group}_params;\n\n")
+        members.append(f"    {p}_{group}_params {group};\n")
     state_members = []
     for part in parts:
         keys = [k for k in code.states if k.startswith(f"{part.name}.")]

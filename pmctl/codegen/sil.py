@@ -15,11 +15,9 @@ import ctypes
 
 import numpy as np
 
-from .blocks import controller_parts
+from .blocks import _MEASURED, controller_parts, step_inputs
 
 __all__ = ["CompiledPart"]
-
-_MEASURED = ("x", "v", "x_ref", "v_ref", "a_ref")
 
 
 def _check_match(compiled, sys, params, Ts):
@@ -120,11 +118,7 @@ class CompiledPart:
     def sample(self, k, t, x, u_ext, measured):
         """One C step at sample ``k``; returns what the loop's ``sample_pass`` does."""
         _, u_all, _ = self._pass(self.loop, t, x, u_ext, self.steps, measured, self._held)
-        signals = dict.fromkeys(_MEASURED, 0.0)     # a_ref = 0 if no block reads it
-        for step in reversed(self.steps):           # the controller's reading wins
-            u = u_all[step.inputs]
-            signals.update((label, float(u[i])) for i, label in
-                           enumerate(step.block.input_labels) if label in signals)
+        signals = step_inputs(self.steps, u_all)
         for key in _MEASURED:
             setattr(self._inputs, key, signals[key])
         self._read.append((t, *(getattr(self._inputs, key) for key in _MEASURED)))

@@ -15,12 +15,12 @@ code (software in the loop, ``digital=`` a :class:`pmctl.codegen.CompiledControl
 
 from .batch import SAMPLED_BATCH_DEFAULTS, simulate_sampled_batch
 from .simulate import (
-                       SAMPLED_ENGINES,
-                       FaultySensor,
-                       PositionSensor,
-                       faulty_sensor,
-                       position_sensor,
-                       simulate_sampled,
+    SAMPLED_ENGINES,
+    FaultySensor,
+    PositionSensor,
+    faulty_sensor,
+    position_sensor,
+    simulate_sampled,
 )
 
 __all__ = [

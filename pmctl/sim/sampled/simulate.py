@@ -6,10 +6,10 @@ sensors, computes a new pressure command and holds it until the next sample
 
 * the *digital* blocks (by default every controller and observer) are
   evaluated once per sample from the signals at t_k; their outputs are held
-  over [t_k, t_k+1); their states advance to the next sample, exactly for
-  the held inputs where the block's state equation is linear in its state
-  (the observer's default ``discretisation="zoh"``: pole exp(-c2 Ts / M)),
-  else by one forward-Euler step z_{k+1} = z_k + Ts f(z_k, u_k);
+  over [t_k, t_k+1); their states advance to the next sample by one
+  forward-Euler step z_{k+1} = z_k + Ts f(z_k, u_k), or exactly for the held
+  inputs where the block's state equation is linear in its state and it asks
+  for that (``ndo(discretisation="zoh")``: pole exp(-c2 Ts / M));
 * every other block (plant, friction, valve, reference) is integrated in
   continuous time between samples, tightly enough to be exact for practical
   purposes (the tests compare with ``control.c2d``).

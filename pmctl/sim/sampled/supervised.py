@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from ...blocks.safety import CAUSES, STATUS, safety_limits
+from ...codegen.blocks import step_inputs
 from ._digital import DigitalBlocks, sample_pass
 
 __all__ = ["SupervisedBlocks"]
@@ -25,7 +26,6 @@ __all__ = ["SupervisedBlocks"]
 _OK, _HELD, _FAULT = (next(c for c, (n, _) in STATUS.items() if n == name)
                       for name in ("OK", "HELD", "FAULT"))
 _CAUSE = {name: code for code, (name, _) in CAUSES.items()}
-_READ = ("x", "v", "x_ref", "v_ref", "a_ref")
 
 
 class SupervisedBlocks:
@@ -64,6 +64,8 @@ class SupervisedBlocks:
         self.limits_given = dict(limits)
         self.status, self.cause_record = [], []
         self._next = None
+        # what the outputs hold before init: read the first sample's inputs with them
+        self.P, self.d_hat = 0.0, 0.0
 
     # --- the C code's state: held pressure and estimate, x_last, held, mode, cause
     def _start(self, signals):
@@ -83,7 +85,7 @@ class SupervisedBlocks:
 
     def _plausible(self, v):
         s = self.s
-        if not all(math.isfinite(v[k]) for k in _READ):
+        if not all(math.isfinite(value) for value in v.values()):
             return _CAUSE["INPUT_NOT_FINITE"]
         if not (s["x_min"] <= v["x"] <= s["x_max"]):
             return _CAUSE["X_RANGE"]
@@ -102,36 +104,21 @@ class SupervisedBlocks:
             held[id(self.observer)] = np.array([self.d_hat])
         return held
 
-    def _signals(self, u_all):
-        """What the C step reads: the inputs of the digital blocks (the controller's win)."""
-        signals = dict.fromkeys(_READ, 0.0)
-        for step in [s for s in (self.observer, self.controller) if s is not None]:
-            u = u_all[step.inputs]
-            signals.update((label, float(u[i])) for i, label in
-                           enumerate(step.block.input_labels) if label in signals)
-        return signals
-
     def _finite_states(self, x):
         return all(np.all(np.isfinite(x[s.states])) for s in self.steps)
 
     def sample(self, k, t, x, u_ext, measured):
         """The supervised sample pass: the C step's checks around the blocks' evaluation."""
         self._next = None
-        _, u_all, _ = sample_pass(self.loop, t, x, u_ext, self.steps, measured,
-                                  self._held() if k else self._rest())
-        signals = self._signals(u_all)
+        _, u_all, _ = sample_pass(self.loop, t, x, u_ext, self.steps, measured, self._held())
+        signals = step_inputs([s for s in (self.controller, self.observer) if s is not None],
+                              u_all)
         if k == 0:
             self._start(signals)
         status = self._step(t, x, u_ext, measured, signals)
         self.status.append(status)
         self.cause_record.append(self.cause)
         return sample_pass(self.loop, t, x, u_ext, self.steps, measured, self._held())
-
-    def _rest(self):
-        held = {id(self.controller): np.array([0.0])}
-        if self.observer is not None:
-            held[id(self.observer)] = np.array([0.0])
-        return held
 
     def _step(self, t, x, u_ext, measured, signals):
         if self.mode == _OK and not (self._finite_states(x) and math.isfinite(self.P)
