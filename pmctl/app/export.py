@@ -53,10 +53,11 @@ def python_snippet(settings):
              "import pmctl"]
     if s.sampled:
         lines.append("from pmctl.sim.sampled import position_sensor, simulate_sampled")
-    lines += ["", f"model = {_coeffs(s.model)}          # the controller's coefficient set",
+    lines += ["", f"model = {_coeffs(s.controller_model)}          # the controller's "
+              "coefficient set",
               f"plant = {_coeffs(s.plant)}          # the simulated muscle's",
               f"controller, observer = pmctl.controller_blocks({s.controller!r}, model, "
-              f"M={s.mass!r})"]
+              f"M={s.controller_mass!r})   # the controller's nominal mass [kg]"]
     call = _FRICTION_CALLS[s.friction]
     if s.friction == "coulomb":
         friction = f"pmctl.{call}({s.coulomb!r}, {s.viscous!r})"

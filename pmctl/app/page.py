@@ -28,6 +28,7 @@ from ..blocks import loops
 from ..model.coefficients import TABLE1
 from ..sim.signals import signal
 from .export import python_snippet
+from .failures import describe_settings
 from .runs import METRIC_DISPLAY, Runner, format_metric
 from .settings import FRICTION_MODELS, TunerSettings, coefficients, gain_sliders
 
@@ -359,8 +360,8 @@ class TunerPage:
         export = pn.Card(downloads, pn.Tabs(("Python", self.snippet), ("JSON", self.json)),
                          title="Export: the loop as Python, the settings as JSON",
                          sizing_mode="stretch_width")
-        self.main = pn.Column(self.status, self.error, self.plots,
-                              pn.Row(self.table, pn.Column(pin, clear)), self.notes, export,
+        self.main = pn.Column(self.status, self.error, self.notes, self.plots,
+                              pn.Row(self.table, pn.Column(pin, clear)), export,
                               sizing_mode="stretch_width")
 
     def _status(self, state, number, text):
@@ -421,23 +422,39 @@ class TunerPage:
             self.band.bottom, self.band.top = (b / 1e3 for b in run.band)
             self.error.object = ""
             self.table.object = self._table_html()
-            notes = "; ".join(run.warnings)
-            self.notes.object = (f"<small id='pmctl-warnings'>Warnings: {html.escape(notes)}"
-                                 "</small>" if notes else "")
+            self.notes.object = self._warnings_html(run.warnings)
             text = f"run {run.number} done in {run.seconds:.2f} s"
             state = "done"
         else:
-            shown = ("the plots show run " f"{self.last_good.number}" if self.last_good
-                     else "nothing to show yet")
-            self.error.object = (
-                "<div id='pmctl-error' role='alert' style='color:#842029;background:#f8d7da;"
-                "border:1px solid #f5c2c7;border-radius:4px;padding:6px 10px'>"
-                f"<b>Run {run.number} failed</b> ({html.escape(shown)}): "
-                f"{html.escape(run.error)}</div>")
+            self.error.object = self._error_html(run)
+            self.notes.object = self._warnings_html(run.warnings)
             text = f"run {run.number} failed after {run.seconds:.2f} s"
             state = "failed"
         if newest:
             self._status(state, run.number, text)
+
+    def _error_html(self, run):
+        if self.last_good is None:
+            shown = "nothing to show yet"
+        else:
+            shown = (f"the plots show run {self.last_good.number}: "
+                     f"{describe_settings(self.last_good.settings)}")
+        way_out = run.way_out or "undo the last change"
+        return ("<div id='pmctl-error' role='alert' style='color:#842029;background:#f8d7da;"
+                "border:1px solid #f5c2c7;border-radius:4px;padding:6px 10px'>"
+                f"<b>Run {run.number} failed</b>: <span class='cause'>"
+                f"{html.escape(run.error)}</span><br><b>Way out</b>: <span class='way-out'>"
+                f"{html.escape(way_out)}</span><br><small class='shown'>{html.escape(shown)}"
+                "</small></div>")
+
+    @staticmethod
+    def _warnings_html(messages):
+        if not messages:
+            return ""
+        items = "".join(f"<li>{html.escape(m)}</li>" for m in messages)
+        return ("<div id='pmctl-warnings' role='status' style='color:#664d03;background:#fff3cd;"
+                "border:1px solid #ffecb5;border-radius:4px;padding:4px 10px'><b>Warnings</b>"
+                f"<ul style='margin:2px 0'>{items}</ul></div>")
 
     def _pin(self, event=None):
         if self.last_good is None:

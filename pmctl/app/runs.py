@@ -16,6 +16,7 @@ import math
 import threading
 import time
 import traceback
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,10 +37,12 @@ from ..sim.metrics import metrics
 from ..sim.sampled import position_sensor, simulate_sampled
 from ..sim.signals import signal
 from ..sim.simulate import simulate
+from .failures import explain
 from .settings import STATIC_RATIO, coefficients, valve_conductance
 
 __all__ = ["DRIVE_NOMINAL_X", "METRIC_DISPLAY", "SAMPLED_TOLERANCES", "Runner", "TunerRun",
-           "build_loop", "drive_block", "drive_values", "format_metric", "run_settings"]
+           "build_loop", "drive_block", "drive_values", "format_metric", "run_settings",
+           "sampled_response"]
 
 #: Contraction [m] at which the drive's pressure controller takes the chamber's volume as
 #: its nominal one: 25 mm, as :func:`pmctl.pressure_controller`'s default.
@@ -157,7 +160,8 @@ def build_loop(settings):
     -------
     control.InterconnectedSystem
         :func:`pmctl.closed_loop` of the blocks of :func:`pmctl.controller_blocks`
-        (on the ``model`` set and mass), the muscle on the ``plant`` set, the friction
+        (on the ``model`` set and ``model_mass``), the muscle on the ``plant`` set and
+        ``mass``, the friction
         block, the eq. 54 reference with the given offset and amplitude, the valve
         if ``valve_tau > 0`` and the pneumatic drive of :func:`drive_block` if ``drive``.
 
@@ -168,7 +172,8 @@ def build_loop(settings):
     ['valve_P', 'plant_x', 'plant_v', 'ndo_z']
     """
     s = settings.check()
-    controller, observer = loops.controller_blocks(s.controller, coefficients(s.model), M=s.mass)
+    controller, observer = loops.controller_blocks(s.controller, coefficients(s.controller_model),
+                                                   M=s.controller_mass)
     return loops.closed_loop(controller, observer=observer,
                              plant=muscle_plant(coefficients(s.plant), M=s.mass),
                              disturbance=friction_block(s),
@@ -190,11 +195,16 @@ class TunerRun:
     metrics : dict or None
         :func:`pmctl.metrics` of the response.
     error : str or None
-        Why the run failed (the exception's message), or None.
+        Why the run failed (the exception's message, completed by
+        :func:`pmctl.app.failures.explain` where it says too little), or None.
+    way_out : str or None
+        What to change after a failure (:func:`pmctl.app.failures.explain`), or None.
     seconds : float
         Wall-clock time of building and simulating [s].
     warnings : list of str
-        The response's pressure warnings (see :func:`pmctl.simulate`).
+        The response's pressure warnings (see :func:`pmctl.simulate`) and the warnings
+        raised while building and simulating (a sample period near its stability limit,
+        an overflow), each once; a failed run keeps those raised before it failed.
     pressure_limits : tuple of float
         The controller's pressure limits (P_min, P_max) [Pa].
     band : tuple of float
@@ -207,6 +217,7 @@ class TunerRun:
     resp: object = None
     metrics: dict | None = None
     error: str | None = None
+    way_out: str | None = None
     seconds: float = 0.0
     warnings: list = field(default_factory=list)
     pressure_limits: tuple = (math.nan, math.nan)
@@ -250,27 +261,57 @@ def run_settings(settings):
     """
     settings = copy.deepcopy(settings)
     start = time.perf_counter()
-    run = TunerRun(settings)
-    try:
-        loop = build_loop(settings)
-        params = dict(settings.gains)
-        run.pressure_limits = _pressure_limits(loop, params)
-        band = getattr(coefficients(settings.plant), "pressure_range", None)
-        run.band = VALID_PRESSURE_RANGE if band is None else tuple(band)
-        if settings.sampled:
-            sensor = (position_sensor(settings.sensor_resolution, settings.sensor_noise)
-                      if settings.has_sensor else None)
-            inner = {"Ts_inner": settings.drive_Ts} if settings.drive_Ts > 0 else {}
-            run.resp = simulate_sampled(loop, T=settings.T, Ts=settings.Ts, sensor=sensor,
-                                        params=params, **inner, **SAMPLED_TOLERANCES)
-        else:
-            run.resp = simulate(loop, T=settings.T, params=params)
-        run.metrics = metrics(run.resp)
-        run.warnings = list(getattr(run.resp, "warnings", None) or _spool_warnings(run.resp))
-    except (ValueError, OSError, ArithmeticError) as exc:
-        run.resp, run.metrics, run.error = None, None, str(exc) or type(exc).__name__
+    run, loop = TunerRun(settings), None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            loop = build_loop(settings)
+            params = dict(settings.gains)
+            run.pressure_limits = _pressure_limits(loop, params)
+            band = getattr(coefficients(settings.plant), "pressure_range", None)
+            run.band = VALID_PRESSURE_RANGE if band is None else tuple(band)
+            if settings.sampled:
+                run.resp = sampled_response(settings, loop, params)
+            else:
+                run.resp = simulate(loop, T=settings.T, params=params)
+            run.metrics = metrics(run.resp)
+            run.warnings = list(getattr(run.resp, "warnings", None)
+                                or _spool_warnings(run.resp))
+        except (ValueError, OSError, ArithmeticError) as exc:
+            run.resp, run.metrics = None, None
+            failure = explain(settings, str(exc) or type(exc).__name__, loop)
+            run.error, run.way_out = failure.cause, failure.way_out
+    for message in (str(w.message) for w in caught):
+        if message not in run.warnings:
+            run.warnings.append(message)
     run.seconds = time.perf_counter() - start
     return run
+
+
+def sampled_response(settings, loop, params, T=None):
+    """The sampled run of ``loop``: :func:`pmctl.simulate_sampled` as the page calls it.
+
+    Parameters
+    ----------
+    settings : ~pmctl.app.TunerSettings
+        The settings (``Ts``, the sensor, the drive's ``drive_Ts``, ``T``).
+    loop : control.InterconnectedSystem
+        The loop of :func:`build_loop`.
+    params : dict
+        The gains, as run-time parameters.
+    T : float, optional
+        Simulated time [s]; default ``settings.T``.
+
+    Returns
+    -------
+    control.TimeResponseData
+        The response.
+    """
+    sensor = (position_sensor(settings.sensor_resolution, settings.sensor_noise)
+              if settings.has_sensor else None)
+    inner = {"Ts_inner": settings.drive_Ts} if settings.drive_Ts > 0 else {}
+    return simulate_sampled(loop, T=settings.T if T is None else T, Ts=settings.Ts,
+                            sensor=sensor, params=params, **inner, **SAMPLED_TOLERANCES)
 
 
 def _spool_warnings(resp):

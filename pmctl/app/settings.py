@@ -27,8 +27,8 @@ from ..model.coefficients import TABLE1
 from ..model.files import coefficients_argument
 from ..model.pneumatics import P_ATM, sonic_conductance
 
-__all__ = ["DRIVE_FLOW", "FRICTION_MODELS", "GainSlider", "TunerSettings", "gain_sliders",
-           "slider_range", "valve_conductance"]
+__all__ = ["DRIVE_FLOW", "FRICTION_MODELS", "SAME_AS_PLANT", "GainSlider", "TunerSettings",
+           "gain_sliders", "slider_range", "valve_conductance"]
 
 #: Friction models the page offers: name -> what it is (the block factory it calls).
 FRICTION_MODELS = {
@@ -49,6 +49,9 @@ LOG_RATIO = 100.0
 SPAN = 100.0
 
 JSON_FORMAT = ("pmctl.tuner", 1)
+
+#: ``TunerSettings.model`` that stands for the plant's own coefficient set.
+SAME_AS_PLANT = "plant"
 
 #: Standard nominal flow [m^3/s] of the drive's default valve, a Festo MPYE-5-1/8-HF
 #: (datasheet: 700 l/min from 6 to 5 bar gauge); :func:`valve_conductance` turns it into
@@ -107,9 +110,13 @@ class TunerSettings:
         Coefficient set of the simulated muscle: ``"C"``, ``"C1"``, ``"C2"`` or
         the path of a coefficient file (:func:`pmctl.load_coefficients`).
     model : str, default "C"
-        Nominal coefficient set of the controller and observer, as ``plant``.
+        Nominal coefficient set of the controller and observer, as ``plant``, or
+        ``"plant"`` (:data:`SAME_AS_PLANT`): the plant's set, whichever it is.
     mass : float, default 3.0
-        Mass M [kg], > 0, of the plant and of the controller's model.
+        Mass M [kg], > 0, of the plant.
+    model_mass : float or None, default None
+        Nominal mass M [kg], > 0, of the controller and observer; None: the plant's
+        ``mass`` (no mismatch).
     friction : str, default "coulomb"
         ``"coulomb"`` (pmctl.friction), ``"stribeck"`` or ``"lugre"`` (``FRICTION_MODELS``).
     coulomb : float, default 10.0
@@ -171,6 +178,7 @@ class TunerSettings:
     plant: str = "C2"
     model: str = "C"
     mass: float = 3.0
+    model_mass: float | None = None
     friction: str = "coulomb"
     coulomb: float = 10.0
     viscous: float = 0.0
@@ -217,6 +225,11 @@ class TunerSettings:
         if self.Ts == 0 and (self.sensor_resolution or self.sensor_noise):
             raise ValueError("a position sensor (resolution or noise > 0 m) is read at the "
                              "samples: it needs a sample period Ts > 0 s")
+        if self.model_mass is not None and not (
+                isinstance(self.model_mass, (int, float)) and not isinstance(self.model_mass, bool)
+                and math.isfinite(self.model_mass) and self.model_mass > 0):
+            raise ValueError("model_mass (the controller's nominal mass M) must be a finite "
+                             f"number > 0 kg or None (the plant's mass), got {self.model_mass!r}")
         if not isinstance(self.drive, bool):
             raise ValueError(f"drive must be true or false, got {self.drive!r}")
         for name, what, unit, low_open in _DRIVE_NUMBERS:
@@ -234,6 +247,16 @@ class TunerSettings:
             raise ValueError("an inner-loop sample period drive_Ts > 0 s needs the pneumatic "
                              "drive and a sample period Ts > 0 s")
         return self
+
+    @property
+    def controller_mass(self):
+        """The controller's and observer's nominal mass M [kg] (float)."""
+        return self.mass if self.model_mass is None else float(self.model_mass)
+
+    @property
+    def controller_model(self):
+        """The controller's and observer's coefficient set: ``model``, or the plant's (str)."""
+        return self.plant if self.model == SAME_AS_PLANT else self.model
 
     @property
     def sampled(self):
@@ -318,6 +341,8 @@ class GainSlider:
         Range of the slider, in the gain's unit.
     log : bool
         Whether the slider moves on a log scale (the range spans two decades or more).
+    bound : Bound, optional
+        The gain's valid range, as its block declares it (``block.pmctl_block.bounds``).
     """
 
     key: str
@@ -327,6 +352,7 @@ class GainSlider:
     start: float
     end: float
     log: bool
+    bound: object = field(default=None, compare=False)
 
     @property
     def label(self):
@@ -411,5 +437,6 @@ def gain_sliders(controller, coeffs="C", *, M=3.0):
             bound, key = info.bounds[gain], info.key(gain)
             value = float(block.params[key])
             start, end, log = slider_range(bound, value)
-            sliders.append(GainSlider(key, bound.what, bound.unit, value, start, end, log))
+            sliders.append(GainSlider(key, bound.what, bound.unit, value, start, end, log,
+                                      bound))
     return sliders

@@ -4,6 +4,7 @@ import contextlib
 import io
 import json
 import math
+import re
 import socket
 import subprocess
 import sys
@@ -584,3 +585,64 @@ def test_tuner_displays_inline_in_a_notebook():
     rms = float(nb.cells[1].outputs[0]["text"])
     expected = run_settings(TunerSettings(T=1.0)).metrics["rms_error"]
     assert rms == pytest.approx(expected, rel=1e-12)
+
+
+# --- failures: their cause and a way out --------------------------------------------
+
+#: The issue's diverging sampled run: a light mass, a fast observer, a slow sample period.
+DIVERGING = {"mass": 0.5, "Ts": 0.02, "gains": {"ndo.c2": 60000.0}}
+
+
+def test_a_diverging_sampled_run_names_the_state_the_step_and_the_largest_stable_Ts():
+    M, Ts, c2 = DIVERGING["mass"], DIVERGING["Ts"], DIVERGING["gains"]["ndo.c2"]
+    run = run_settings(TunerSettings(T=2.0, **DIVERGING))
+    assert not run.ok
+    # the observer's forward-Euler pole is 1 - c2 Ts / M = -2399: its state z runs away
+    assert "the state ndo_z ran away" in run.error
+    assert f"c2 Ts / M = 60000 x 0.02 / 0.5 = {c2 * Ts / M:.4g}, above its limit 2" in run.error
+    euler_limit = 2.0 * M / c2                    # 16.7 us: z's own step alone
+    assert f"2 M / c2 = {euler_limit:.3g} s" in run.error
+    largest = float(re.search(r"largest stable Ts at these gains is ([0-9.e+-]+) s",
+                              run.error).group(1))
+    assert 0.5 * euler_limit < largest <= euler_limit      # the rest of the loop only tightens
+    assert f"c2 below 2 M / Ts = {2.0 * M / Ts:.4g} N s/m" in run.way_out
+    assert f"Ts of at most {largest:.3g} s" in run.way_out
+    # the warnings raised on the way are kept: the refusal-level Ts and the overflow
+    assert any("sample period Ts = 0.02 s is unstable" in w for w in run.warnings)
+    assert any("overflow" in w for w in run.warnings)
+
+
+@pytest.mark.parametrize(("settings", "words"), [
+    (TunerSettings(offset=0.1, T=1.0), "lower the reference offset or amplitude"),
+    (TunerSettings(plant="/no/such/file.json", T=1.0), "Table 1 preset"),
+    (TunerSettings(gains={"pbc.eta_gain": -5.0}, T=1.0), "within the range named"),
+])
+def test_every_failure_has_a_way_out(settings, words):
+    run = run_settings(settings)
+    assert not run.ok
+    assert words in run.way_out
+
+
+def test_the_settings_of_a_run_in_one_line():
+    from pmctl.app.failures import describe_settings  # noqa: PLC0415
+
+    text = describe_settings(TunerSettings(mass=2.0, model_mass=2.5, Ts=0.005,
+                                           gains={"pbc.eta_gain": 500.0}))
+    assert text.startswith("pbcndo (eta_gain 500), plant C2 at 2 kg, model C at 2.5 kg, ")
+    assert "Ts 5 ms" in text
+
+
+def test_page_shows_a_failures_way_out_and_its_warnings():
+    TunerPage = pytest.importorskip("pmctl.app.page").TunerPage
+
+    page = TunerPage(TunerSettings(T=2.0, mass=0.5, Ts=0.02), debounce=0.0)
+    assert _settled(page)
+    page._gain_widgets["ndo.c2"].value = math.log10(60000.0)      # a log slider
+    assert _settled(page)
+    assert "data-state='failed'" in page.status.object
+    assert "the state ndo_z ran away" in page.error.object
+    assert "<b>Way out</b>" in page.error.object
+    assert f"the plots show run {page.last_good.number}: pbcndo (" in page.error.object
+    assert "id='pmctl-warnings'" in page.notes.object
+    assert "sample period Ts = 0.02 s is unstable" in page.notes.object
+    page.runner.close()
