@@ -107,12 +107,17 @@ class Estimates:
         do not depend on).
     dof : int
         Degrees of freedom of the residual, n - p (for Student's t).
+    bounds : mapping, optional
+        95 % intervals ``{name: (low, high)}`` that are not value +/- t stderr
+        (profile-likelihood intervals of a parameter the residual does not
+        depend on smoothly, such as a breakpoint); the others are.
     """
 
     names: tuple
     values: np.ndarray
     covariance: np.ndarray
     dof: int
+    bounds: dict | None = None
 
     @property
     def stderr(self) -> dict:
@@ -123,7 +128,8 @@ class Estimates:
     def intervals(self) -> dict:
         """95 % interval of each parameter: ``{name: (low, high)}`` (Student's t)."""
         half = stats.t.ppf(0.975, max(self.dof, 1)) * np.sqrt(np.diag(self.covariance))
-        return {n: (v - h, v + h) for n, v, h in zip(self.names, self.values, half, strict=True)}
+        out = {n: (v - h, v + h) for n, v, h in zip(self.names, self.values, half, strict=True)}
+        return {**out, **(self.bounds or {})}
 
     @property
     def correlation(self) -> np.ndarray:

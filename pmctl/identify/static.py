@@ -18,9 +18,13 @@ Km below P*, Kn above), continuous there. For a fixed P* the model is linear in
     K_{n0} = K_{m0} + (K_{m1} - K_{n1}) P^*
 
 so P* is found by minimising the least-squares residual over P* (a profile
-search: a grid over the measured pressure range, then Brent's method), and
-all six parameters are then polished together by Gauss-Newton, whose Jacobian
-gives the standard errors and 95 % intervals (Student t).
+search: a grid between the lowest and the highest held level, then Brent's
+method), and all six parameters are then polished together by Gauss-Newton.
+One line's standard errors and 95 % intervals (Student t) come from its
+Jacobian; two lines' are profiled over P* (:mod:`pmctl.identify._breakpoint`):
+the residual has a minimum in each gap between held levels, and where two gaps
+fit about as well, as when the two slopes differ by a few standard errors, the
+step from the better one alone would give intervals far too narrow.
 """
 
 from __future__ import annotations
@@ -31,10 +35,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from matplotlib.figure import Figure
+from scipy import stats
 from scipy.optimize import least_squares, minimize_scalar
 
 from ..model.files import CoefficientSet
-from ._stats import Estimates, IdentifiabilityWarning, estimates, warn_correlated
+from ._breakpoint import breakpoint_intervals
+from ._stats import (
+    Estimates,
+    IdentifiabilityWarning,
+    estimates,
+    warn_correlated,
+)
 from .data import read_table
 from .provenance import fit_record, fits_provenance
 
@@ -59,7 +70,9 @@ class StaticFit:
         fit (0 by default: a static test cannot see damping).
     estimates : Estimates
         Fitted parameters ``F0, F1, Km0, Km1, Kn0, Kn1`` (and ``P_star`` [Pa]
-        for two ranges) with ``stderr``, ``intervals`` (95 %) and ``correlation``.
+        for two ranges) with ``stderr``, ``intervals`` (95 %) and ``correlation``;
+        two ranges' intervals are profiled over P* (not always symmetric about
+        the estimate) and each ``stderr`` is its interval's half width over t.
     residual_rms : float
         RMS of measured minus fitted force [N].
     points : dict
@@ -162,9 +175,21 @@ def _linear_fit(A, F, sw):
     return theta, F - A @ theta
 
 
+def breakpoint_span(P):
+    """Breakpoints the two-range fit considers [Pa], a tuple (low, high).
+
+    From the highest recorded pressure of the lowest held level to the lowest of the
+    highest level: inside an end level's spread of recorded pressures a breakpoint would
+    leave the line beyond it a few of that level's points to fit, their noise through a
+    slope as steep as it likes.
+    """
+    levels = pressure_levels(P)
+    return float(P[levels[0]].max()), float(P[levels[-1]].min())
+
+
 def _profile(P, x, F, sw):
     """Breakpoint that minimises the weighted residual, by a grid then Brent's method."""
-    low, high = float(P.min()), float(P.max())
+    low, high = breakpoint_span(P)
 
     def rss(p_star):
         _, res = _linear_fit(_design(P, x, p_star), F, sw)
@@ -201,7 +226,8 @@ def _two_range(P, x, F, sw):
     polished = least_squares(lambda q: (model(q) - F) * sw, start / scale,
                              jac=lambda q: jac(q) * sw[:, None], method="lm",
                              xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    inside = P.min() <= polished.x[-1] * scale[-1] <= P.max()       # P* within the data
+    low, high = breakpoint_span(P)
+    inside = low <= polished.x[-1] * scale[-1] <= high       # P* within the data
     q = polished.x if inside and polished.cost <= 0.5 * np.sum(((model(start / scale) - F)
                                                                * sw) ** 2) else start / scale
     return q * scale, jac(q) / scale, F - model(q)
@@ -303,8 +329,13 @@ def fit_static(data, *, spring="two-range", P_range=None, damping=None, pressure
     UserWarning
         When slack points are left out (how many, at which pressures, where
         the first is), when the fitted spring stiffness K(P) is not positive
-        somewhere in the pressure range (slack points fitted?), and as
+        somewhere in the pressure range (slack points fitted?), when the
+        breakpoint has fewer than two held levels on one side, and as
         :func:`~pmctl.identify.read_measurements` warns.
+    pmctl.identify.IdentifiabilityWarning
+        When the data do not determine P*: its uncertainty widens a spring
+        coefficient's interval by more than half, or the two slopes differ by
+        fewer than 3 standard errors (the message gives P*'s interval).
 
     Notes
     -----
@@ -384,8 +415,9 @@ def fit_static(data, *, spring="two-range", P_range=None, damping=None, pressure
                "Kn0": _weighted_mean(P, x**2, ~below)}
     warn_correlated(_without_derived(est, spring), centres)
     if spring == "two-range":
-        _warn_parallel(est)
+        est, widened, slopes_sd = _profiled(est, P, x, F, sw, residual)
         _warn_breakpoint_edge(p_star, P)
+        _warn_breakpoint_loose(est, widened, slopes_sd)
     _warn_negative_spring(values, P, dropped, min_force)
     rms = float(np.sqrt(np.mean(residual**2)))
     coeffs = CoefficientSet(
@@ -453,16 +485,51 @@ def _warn_breakpoint_edge(p_star, P):
                   "spring='one-range'", UserWarning, stacklevel=3)
 
 
-def _warn_parallel(est):
-    """Warn when the two spring lines' slopes do not differ significantly."""
+def _slopes_apart(est):
+    """By how many (Gauss-Newton) standard errors the two spring lines' slopes differ."""
     i, j = est.names.index("Km1"), est.names.index("Kn1")
     gap = est.values[j] - est.values[i]
     sd = np.sqrt(est.covariance[i, i] + est.covariance[j, j] - 2 * est.covariance[i, j])
-    if not abs(gap) > 3.0 * sd:
-        warnings.warn(f"the two spring lines' slopes differ by {gap:.3g} N/(m Pa), within "
-                      f"{abs(gap) / sd:.2g} standard errors of none: the breakpoint P* is not "
-                      "determined by these data and the per-line intervals are not reliable; "
-                      "fit spring='one-range'", IdentifiabilityWarning, stacklevel=3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return float(abs(gap) / sd) if sd > 0 else math.inf
+
+
+def _profiled(est, P, x, F, sw, residual):
+    """The two-range estimates with the breakpoint's own uncertainty.
+
+    Profile-likelihood intervals over P* (see :mod:`pmctl.identify._breakpoint`), not one
+    parabola's: the residual has a minimum in each gap between held levels. Returns the
+    estimates, how many times the widest spring interval grew, and by how many standard
+    errors the two slopes differ.
+    """
+    s2 = float((residual * sw) @ (residual * sw)) / max(est.dof, 1)
+    bounds = breakpoint_intervals(P, x, F, sw, est.values, s2, est.dof, breakpoint_span(P),
+                                  est.stderr["P_star"])
+    slopes_sd = _slopes_apart(est)
+    if bounds is None:
+        return est, 1.0, slopes_sd
+    return _with_bounds(est, bounds), _widening(est, bounds), slopes_sd
+
+
+def _widening(est, bounds):
+    """How many times the widest spring coefficient's profiled interval is the step's."""
+    gn = est.intervals
+    ratios = [(bounds[k][1] - bounds[k][0]) / (gn[k][1] - gn[k][0])
+              for k in ("Km0", "Km1", "Kn0", "Kn1") if gn[k][1] > gn[k][0]]
+    return max(ratios, default=1.0)
+
+
+def _warn_breakpoint_loose(est, widened, slopes_sd):
+    """Warn when P* widens a spring interval by half or the slopes are within 3 stderr."""
+    if widened <= 1.5 and slopes_sd > 3.0:
+        return
+    low, high = est.intervals["P_star"]
+    warnings.warn(f"the breakpoint P* = {est.values[-1] / 1e3:.4g} kPa is not determined by "
+                  f"these data (95 % interval {low / 1e3:.4g}-{high / 1e3:.4g} kPa; the two "
+                  f"spring lines' slopes differ by {slopes_sd:.2g} standard errors): the spring "
+                  f"coefficients' intervals, profiled over P*, are up to {widened:.2g} times as "
+                  "wide as P* held at its best value would give; record more held pressures "
+                  "about P*, or fit spring='one-range'", IdentifiabilityWarning, stacklevel=3)
 
 
 def _weighted_mean(values, weights, where):
@@ -479,3 +546,18 @@ def _without_derived(est, spring):
     keep = [0, 1, 2, 3, 4, 5] if spring == "two-range" else [0, 1, 2, 3]
     return Estimates(tuple(est.names[i] for i in keep), est.values[keep],
                      est.covariance[np.ix_(keep, keep)], est.dof)
+
+
+def _with_bounds(est, bounds):
+    """The estimates with ``bounds`` as their intervals, each variance scaled to match.
+
+    The standard error becomes the interval's half width over Student's t; the
+    correlations stay those of the Gauss-Newton step.
+    """
+    t = stats.t.ppf(0.975, max(est.dof, 1))
+    sd = np.sqrt(np.diag(est.covariance))
+    wanted = np.array([(bounds[n][1] - bounds[n][0]) / (2 * t) for n in est.names])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where((sd > 0) & np.isfinite(sd), wanted / sd, 1.0)
+    return Estimates(est.names, est.values, est.covariance * np.outer(ratio, ratio), est.dof,
+                     bounds)

@@ -58,6 +58,60 @@ def test_intervals_are_honest_over_20_seeds(name, coeffs, spring, mass):
     assert np.all((ratio > 0.6) & (ratio < 1.6)), dict(zip(STATIC_KEYS, ratio, strict=True))
 
 
+def _taut_points(coeffs):
+    """The muscle's static points whose true force is above 5 times the force noise (as
+    benchmarks/identify_coverage.py fits them): the same points for every seed."""
+    points = synthetic_static(coeffs, STATIC_PRESSURES)
+    keep = points["F"] > 5.0 * RIG_NOISE["F"]
+    return {k: np.asarray(v)[keep] for k, v in points.items()}
+
+
+def _breakpoint(coeffs):
+    return (coeffs["Km0"] - coeffs["Kn0"]) / (coeffs["Kn1"] - coeffs["Km1"])
+
+
+def test_a_barely_determined_breakpoint_widens_the_spring_intervals_and_says_so():
+    # 'half': of its taut points only two held levels (200, 250 kPa) lie below P* = 263.5
+    # kPa, and the residual against P* has a minimum in the 250-300 and in the 300-350 kPa
+    # gap that fit almost equally well. A step from the better one alone (Gauss-Newton)
+    # left Km0 and Km1 8-10 standard errors from the truth on these two seeds, silently;
+    # the intervals profiled over P* hold the truth, and the fit says P* is not determined
+    _, coeffs, _, _ = MUSCLES[0]
+    points = _taut_points(coeffs)
+    truth = {**coeffs, "P_star": _breakpoint(coeffs)}
+    for seed in (1001, 1003):
+        with pytest.warns(UserWarning, match=r"the breakpoint P\* = 30\d(\.\d+)? kPa is not "
+                                             r"determined by these data \(95 % interval "):
+            fit = fit_static(measurement_noise(points, RIG_NOISE, seed=seed))
+        assert 300e3 < fit.estimates.values[-1] < 350e3           # the other gap's minimum
+        assert all(inside(fit, truth, ("Km0", "Km1")).values()), seed
+    # over 100 seeds: the Gauss-Newton intervals held Km0 in about 55 % of them; a
+    # profile-likelihood interval is not exact for a breakpoint (the residual is not
+    # quadratic in it), 93 % over 400 seeds (docs/howto/identification.md); 88 of 100 is
+    # 2 binomial standard errors under that
+    hits = dict.fromkeys(("Km0", "Km1", "Kn0", "Kn1"), 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for seed in range(1000, 1100):
+            fit = fit_static(measurement_noise(points, RIG_NOISE, seed=seed))
+            for key, ok in inside(fit, coeffs, hits).items():
+                hits[key] += ok
+    assert min(hits.values()) >= 88, hits
+
+
+def test_a_well_determined_breakpoint_keeps_the_straight_line_intervals():
+    # 'x10': three held levels below its P*, slopes far apart: the residual is quadratic in
+    # P* about the best fit, where a profile-likelihood interval equals the Gauss-Newton
+    # one, value +/- t stderr: symmetric about the estimate, and no warning
+    _, coeffs, _, _ = MUSCLES[2]
+    points = _taut_points(coeffs)
+    fit = fit_static(measurement_noise(points, RIG_NOISE, seed=1000))
+    for key, value in zip(fit.estimates.names, fit.estimates.values, strict=True):
+        low, high = fit.intervals[key]
+        assert (high - value) / (value - low) == pytest.approx(1.0, abs=0.1), key
+    assert fit.intervals["P_star"][0] < _breakpoint(coeffs) < fit.intervals["P_star"][1]
+
+
 def test_the_force_noise_is_estimated_over_the_degrees_of_freedom():
     # a one-range fit is linear in its 4 coefficients: over n points its residual sum of
     # squares has expectation (n - 4) sigma^2 (not n sigma^2), so the noise estimate that a
@@ -259,7 +313,8 @@ def test_a_breakpoint_at_the_edge_of_the_data_is_reported():
     # one level cannot give the upper line's slope: P* and Kn1 trade against each other
     assert any(re.match(r"the breakpoint P\* = .* kPa has 1 held pressure\(s\) above it "
                         r"\(of 4\)", m) for m in messages)
-    assert any("the breakpoint P* is not determined by these data" in m for m in messages)
+    assert any(re.match(r"the breakpoint P\* = .* kPa is not determined by these data", m)
+               for m in messages)
     # what the data do determine, the lower line, is the model's, and P* stays inside them
     assert fit.coeffs["Km0"] == pytest.approx(TABLE1["C"]["Km0"], rel=1e-6)
     assert 200e3 <= spring_breakpoint(fit.coeffs) <= 250e3
