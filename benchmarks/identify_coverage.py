@@ -7,6 +7,7 @@ Run from the repository root, one process per muscle and experiment on a loaded 
         [--rows rows.jsonl] [--out docs/_static/identify_coverage.md]
     python benchmarks/identify_coverage.py --linear 400 --from-rows rows-*.jsonl \
         --out docs/_static/identify_coverage.md
+    python benchmarks/identify_coverage.py --static 400
 
 For each of the three muscles of ``tests/identify_cases.py`` (0.5, 3 and 10 times Table 1's
 forces; the second with one spring line; not Table 1), with rig-like noise (10 um position,
@@ -299,8 +300,37 @@ def saved(folder, index, kind):
         return {k: data[k] for k in data.files}
 
 
+def static_coverage(n_seeds):
+    """The static fit alone on each two-range muscle's taut points, seeds 1000 to 1000 + n - 1:
+    how many of its 95 % intervals hold the truth, per coefficient, and how often it warns
+    that P* is not determined (the table of docs/howto/identification.md)."""
+    keys = (*STATIC_KEYS, "P_star")
+    lines = ["| muscle | " + " | ".join(keys) + " | pooled | \"P* is not determined\" |",
+             "|---" * (len(keys) + 3) + "|"]
+    for name, coeffs, spring, _ in MUSCLES:
+        if spring != "two-range":
+            continue
+        truth = {**coeffs, "P_star": (coeffs["Km0"] - coeffs["Kn0"])
+                 / (coeffs["Kn1"] - coeffs["Km1"])}
+        points = taut(synthetic_static(coeffs, STATIC_PRESSURES))
+        hits, warned = dict.fromkeys(keys, 0), 0
+        for seed in range(1000, 1000 + n_seeds):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                fit = fit_static(measurement_noise(points, RIG_NOISE, seed=seed))
+            warned += any("is not determined" in str(w.message) for w in caught)
+            for key, ok in inside(fit, truth, keys).items():
+                hits[key] += ok
+        pooled = sum(hits[k] for k in STATIC_KEYS) / (len(STATIC_KEYS) * n_seeds)
+        lines.append(f"| {name} | " + " | ".join(str(hits[k]) for k in keys)
+                     + f" | {100 * pooled:.1f} % | {warned} of {n_seeds} |")
+    return "\n".join(lines) + "\n"
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--static", type=int, default=0, metavar="N",
+                        help="only the static fit alone, over N seeds (default: the joint fits)")
     parser.add_argument("--reps", type=int, default=20)
     parser.add_argument("--first-seed", type=int, default=0,
                         help="seed of the first repetition (default 0)")
@@ -321,6 +351,9 @@ def main():
                         help="fit nothing: the table of the cases saved in DIR by --save")
     parser.add_argument("--out", type=Path, default=None, help="Markdown table to write")
     args = parser.parse_args()
+    if args.static:
+        print(static_coverage(args.static))
+        return
     stop = time.time() + args.stop_after
     if args.reps < 1:
         parser.error("--reps must be at least 1 (the linearisation is of the first refit)")
