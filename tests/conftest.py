@@ -100,8 +100,8 @@ def pytest_terminal_summary(terminalreporter):
 # pyproject runs the suite with pytest-xdist's --dist loadscope: a module's tests stay on one
 # worker, so its module-scoped fixtures are computed once. Modules whose tests share nothing
 # are split into one unit per test instead, so that their long tests run side by side (the
-# notebooks alone take about 3 minutes on one core).
-SPREAD = ("tests/test_notebooks.py",)
+# notebooks alone take about 3 minutes on one core, the pressure-noise fits about 5).
+SPREAD = ("tests/test_notebooks.py", "tests/identify/test_identify_pressure_noise.py")
 
 #: Units that take longest (pytest --durations), started first so that no worker is left
 #: with a long one at the end; the rest follow in collection order (--no-loadscope-reorder).

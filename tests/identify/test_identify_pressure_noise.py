@@ -97,6 +97,7 @@ def test_generalised_least_squares_reaches_the_gauss_markov_bound():
         assert gls.stderr[key] < 1.02 * ols.stderr[key], key
 
 
+@pytest.mark.slow
 def test_a_record_too_long_to_weight_is_weighted_as_white_noise(monkeypatch):
     record = measurement_noise({k: v[:1500] for k, v in truth()[0].items()}, RIG_NOISE)
     kw = {"M": 3.0, "static": "C", "free": ("B0i",)}
