@@ -7,7 +7,9 @@ carry ids: ``pmctl-status`` (attributes ``data-request``, ``data-shown`` and
 ``data-state``: running, done or failed), ``pmctl-error``, ``pmctl-metrics`` (a row
 per metric with ``data-key``, cells ``current`` and ``baseline``), ``pmctl-warnings``
 (the run's warnings), ``pmctl-snippet`` and ``pmctl-json``; the plots' data sources are
-named ``pmctl-current`` and ``pmctl-baseline``.
+named ``pmctl-current`` and ``pmctl-baseline``. Every slider has a number field beside it
+(class ``pmctl-field-<key>``, the key's dots as dashes; :mod:`pmctl.app.fields`), whose
+refusals carry the class ``pmctl-refused``.
 """
 
 from __future__ import annotations
@@ -19,25 +21,20 @@ import math
 from functools import partial
 from pathlib import Path
 
-import numpy as np
 import panel as pn
-from bokeh.models import BoxAnnotation, ColumnDataSource, CustomJSTickFormatter, Span
-from bokeh.plotting import figure
 
 from ..blocks import loops
+from ..blocks._block import Bound
 from ..model.coefficients import TABLE1
-from ..sim.signals import signal
 from .export import python_snippet
 from .failures import describe_settings
+from .fields import SliderField, scaled_bound
+from .plots import TunerPlots
 from .runs import METRIC_DISPLAY, Runner, format_metric
-from .settings import FRICTION_MODELS, TunerSettings, coefficients, gain_sliders
+from .settings import FRICTION_MODELS, SAME_AS_PLANT, TunerSettings, coefficients, gain_sliders
 
 __all__ = ["TunerPage"]
 
-#: Signals the plots draw; a signal the loop lacks (d_hat without an observer) is NaN.
-SIGNALS = ("x", "x_ref", "e", "P", "P_cmd", "u", "d", "d_hat")
-SCALE = {"x": 1e3, "x_ref": 1e3, "e": 1e3, "P": 1e-3, "P_cmd": 1e-3, "u": 1.0, "d": 1.0,
-         "d_hat": 1.0}
 SAMPLE_PERIODS = {"continuous": 0.0, "1 ms": 1e-3, "2 ms": 2e-3, "5 ms": 5e-3,
                   "10 ms": 1e-2, "20 ms": 2e-2}
 #: Sample periods of the drive's pressure controller in a sampled run (each divides every
@@ -53,9 +50,6 @@ DRIVE_FIELDS = {
     "drive_kp": ("inner loop kp [1/s]", 1.0, 0.0, None),
     "drive_ki": ("inner loop ki [1/s^2]", 1.0, 0.0, None),
 }
-PRESSURE_TITLES = {False: "pressure P (limits dashed, identified band shaded)",
-                   True: "pressure P in the drive's chamber and its command P_cmd (limits "
-                         "dashed, identified band shaded)"}
 DRIVE_NOTE = ("<small>The controller's pressure becomes the command P_cmd of an inner "
               "pressure loop (pmctl.pressure_controller, PI through the inverted valve "
               "flow) driving a proportional valve (ISO 6358 flow; default a Festo "
@@ -64,18 +58,32 @@ DRIVE_NOTE = ("<small>The controller's pressure becomes the command P_cmd of an 
               "model is this valve and this chamber at 25 mm. The drive replaces the valve "
               "lag, which is off while the drive is on.</small>")
 PRESET_LABELS = {"C": "C (Table 1, nominal)", "C1": "C1 = 0.9 C", "C2": "C2 = 1.1 C"}
-#: Shown value of a log slider: 3 significant digits of 10**position, as Python rounds it.
-LOG_FORMAT = ("const v = Number((10 ** tick).toPrecision(3));"
-              "return (v >= 1e5 || v < 1e-3) ? v.toExponential() : String(v);")
-
-
-def _round3(value):
-    return float(f"{value:.3g}")
-
-
-def _slider(name, start, end, step, value, **kwargs):
-    return pn.widgets.FloatSlider(label=name, start=min(start, value), end=max(end, value),
-                                  step=step, value=value, sizing_mode="stretch_width", **kwargs)
+#: The number sliders of the page: setting -> (label, factor from SI to the field's unit,
+#: slider start, slider end, the valid range in SI units). Bounds are the blocks' where a
+#: block has one (the plant's and controller's M > 0, friction levels >= 0), else the
+#: settings' (T > 0 s, the rest >= 0; 0 switches a valve lag or a sensor off).
+NUMBER_FIELDS = {
+    "mass": ("mass M of the plant [kg]", 1.0, 0.5, 10.0, Bound("mass M", "kg", 0.0, None, True)),
+    "coulomb": ("Coulomb level Fc [N]", 1.0, 0.0, 50.0, Bound("Coulomb friction", "N", 0.0)),
+    "viscous": ("viscous Fv [N s/m]", 1.0, 0.0, 200.0,
+                Bound("viscous friction coefficient", "N s/m", 0.0)),
+    "offset": ("reference offset [mm]", 1e3, 0.0, 100.0, Bound("sine offset", "m", 0.0)),
+    "amplitude": ("reference amplitude [mm]", 1e3, 0.0, 30.0,
+                  Bound("sine amplitude", "m", 0.0)),
+    "T": ("simulated time T [s]", 1.0, 1.0, 20.0,
+          Bound("simulated time T", "s", 0.0, 600.0, True)),
+    "valve_tau": ("valve lag tau [ms] (0: none)", 1e3, 0.0, 100.0,
+                  Bound("valve time constant tau", "s", 0.0)),
+    "sensor_resolution": ("sensor resolution [um] (0: none)", 1e6, 0.0, 100.0,
+                          Bound("sensor resolution", "m", 0.0)),
+    "sensor_noise": ("sensor noise std [um]", 1e6, 0.0, 100.0,
+                     Bound("sensor noise standard deviation", "m", 0.0)),
+    "model_mass": ("controller's model mass M [kg]", 1.0, 0.5, 10.0,
+                   Bound("controller's mass M", "kg", 0.0, None, True)),
+}
+_UNITS = {"mass": "kg", "coulomb": "N", "viscous": "N s/m", "offset": "mm", "amplitude": "mm",
+          "T": "s", "valve_tau": "ms", "sensor_resolution": "um", "sensor_noise": "um",
+          "model_mass": "kg"}
 
 
 class TunerPage:
@@ -117,7 +125,7 @@ class TunerPage:
             self._loop = None
         self._gain_widgets = {}
         self._make_controls()
-        self._make_plots()
+        self.plots = TunerPlots()
         self._make_outputs()
         self.layout = pn.Row(self.sidebar, self.main, sizing_mode="stretch_width")
         self.runner = Runner(self._from_worker, debounce=debounce)
@@ -132,34 +140,23 @@ class TunerPage:
         files = {f"file {Path(p).name}": p for p in self.coefficient_files}
         sets = {label: key for key, label in PRESET_LABELS.items() if key in TABLE1} | files
         for value in (s.plant, s.model):
-            if value not in sets.values():
+            if value not in sets.values() and value != SAME_AS_PLANT:
                 sets[f"file {Path(value).name}"] = value
         w = pn.widgets
         self.w = {
             "controller": w.Select(label="controller", options=list(loops.CONTROLLERS),
                                    value=s.controller),
             "plant": w.Select(label="muscle (plant) coefficients", options=sets, value=s.plant),
-            "model": w.Select(label="controller's model coefficients", options=sets,
-                              value=s.model),
-            "mass": _slider("mass M [kg]", 0.5, 10.0, 0.1, s.mass),
+            "model": w.Select(label="controller's model coefficients",
+                              options={"same as plant": SAME_AS_PLANT} | sets, value=s.model),
+            "same_mass": w.Checkbox(label="controller's model mass same as plant",
+                                    value=s.model_mass is None),
             "friction": w.Select(label="friction model",
                                  options={v: k for k, v in FRICTION_MODELS.items()},
                                  value=s.friction),
-            "coulomb": _slider("Coulomb level Fc [N]", 0.0, 50.0, 0.5, s.coulomb),
-            "viscous": _slider("viscous Fv [N s/m]", 0.0, 200.0, 1.0, s.viscous),
-            "offset": _slider("reference offset [mm]", 0.0, 100.0, 0.5, 1e3 * s.offset),
-            "amplitude": _slider("reference amplitude [mm]", 0.0, 30.0, 0.5,
-                                 1e3 * s.amplitude),
-            "valve_tau": _slider("valve lag tau [ms] (0: none)", 0.0, 100.0, 1.0,
-                                 1e3 * s.valve_tau),
             "Ts": w.Select(label="sample period Ts", options=SAMPLE_PERIODS | (
                 {} if s.Ts in SAMPLE_PERIODS.values() else {f"{1e3 * s.Ts:g} ms": s.Ts}),
                 value=s.Ts),
-            "sensor_resolution": _slider("sensor resolution [um] (0: none)", 0.0, 100.0, 1.0,
-                                         1e6 * s.sensor_resolution),
-            "sensor_noise": _slider("sensor noise std [um]", 0.0, 100.0, 1.0,
-                                    1e6 * s.sensor_noise),
-            "T": _slider("simulated time T [s]", 1.0, 20.0, 1.0, s.T),
             "drive": w.Checkbox(label="pneumatic drive (valve flow, chamber, inner loop)",
                                 value=s.drive),
             **{key: w.FloatInput(label=label, value=factor * getattr(s, key), start=low,
@@ -171,6 +168,12 @@ class TunerPage:
                                      {f"{1e3 * s.drive_Ts:g} ms": s.drive_Ts}),
                                  value=s.drive_Ts),
         }
+        self.f = {}
+        for key, (label, factor, start, end, bound) in NUMBER_FIELDS.items():
+            value = s.controller_mass if key == "model_mass" else getattr(s, key)
+            self.f[key] = SliderField(key, label, start, end, factor * value,
+                                      bound=scaled_bound(bound, factor, _UNITS[key]),
+                                      on_change=self._changed)
         for key, widget in self.w.items():
             if key != "controller":     # a new controller first gets its own gain sliders
                 widget.param.watch(self._changed, "value")
@@ -185,51 +188,54 @@ class TunerPage:
         reset = pn.widgets.Button(label="default gains", color="light")
         reset.on_click(lambda event: self._make_gain_sliders(keep={}, run=True))
         card = partial(pn.Card, sizing_mode="stretch_width", margin=(4, 0))
+        f = {key: field.layout for key, field in self.f.items()}
         self.sidebar = pn.Column(
             pn.pane.HTML("<h2 style='margin:0'>pmctl tuner</h2>"),
-            card(self.w["controller"], self.w["model"], title="Controller"),
+            card(self.w["controller"], self.w["model"], self.w["same_mass"], f["model_mass"],
+                 title="Controller and its model"),
             card(self.gains_box, reset, title="Gains"),
-            card(self.w["plant"], self.w["mass"], self.w["friction"], self.w["coulomb"],
-                 self.w["viscous"], title="Plant and friction"),
-            card(self.w["offset"], self.w["amplitude"], self.w["T"],
-                 title="Reference (eq. 54) and run"),
-            card(self.w["valve_tau"], self.w["drive"], self.drive_box, self.w["Ts"],
-                 self.w["sensor_resolution"], self.w["sensor_noise"], title="Realistic rig",
+            card(self.w["plant"], f["mass"], self.w["friction"], f["coulomb"], f["viscous"],
+                 title="Plant and friction"),
+            card(f["offset"], f["amplitude"], f["T"], title="Reference (eq. 54) and run"),
+            card(f["valve_tau"], self.w["drive"], self.drive_box, self.w["Ts"],
+                 f["sensor_resolution"], f["sensor_noise"], title="Realistic rig",
                  collapsed=True),
-            width=340)
+            width=360)
 
     def _make_gain_sliders(self, keep, run=False):
         s = self.settings
-        specs = gain_sliders(self.w["controller"].value, self._model_for_defaults(), M=s.mass)
-        widgets, gains = {}, {}
+        specs = gain_sliders(self.w["controller"].value, self._model_for_defaults(),
+                             M=s.controller_mass)
+        fields, gains = {}, {}
         for spec in specs:
             value = float(keep.get(spec.key, spec.value))
             gains[spec.key] = value
-            if spec.log:
-                start, end = math.log10(spec.start), math.log10(spec.end)
-                widget = _slider(spec.label, start, end, (end - start) / 400,
-                                 math.log10(value), format=CustomJSTickFormatter(code=LOG_FORMAT))
-            else:
-                widget = _slider(spec.label, spec.start, spec.end,
-                                 (spec.end - spec.start) / 200, value)
-            widget.param.watch(partial(self._gain_moved, spec.key, spec.log), "value")
-            widgets[spec.key] = widget
-        self._gain_widgets, self.gains = widgets, gains
-        notes = "<br>".join(f"<b>{html.escape(spec.key)}</b>: {html.escape(spec.what)}"
-                            for spec in specs)
-        self.gains_box.objects = [*widgets.values(),
+            fields[spec.key] = SliderField(
+                spec.key, spec.label, spec.start, spec.end, value, bound=spec.bound,
+                log=spec.log and value > 0, steps=400 if spec.log else 200,
+                on_change=partial(self._gain_set, spec.key))
+        self._gain_widgets = {key: field.slider for key, field in fields.items()}
+        self.gain_fields, self.gains = fields, gains
+        notes = "<br>".join(f"<b>{html.escape(spec.key)}</b>: {html.escape(spec.what)}, "
+                            f"{html.escape(spec.bound.describe())}" for spec in specs)
+        self.gains_box.objects = [*(field.layout for field in fields.values()),
                                   pn.pane.HTML(f"<small>{notes}</small>", margin=(0, 10))]
         if run:
             self._changed()
 
     def _model_for_defaults(self):
         try:
-            return coefficients(self.w["model"].value)
+            return coefficients(self.read_model())
         except (ValueError, OSError):
             return "C"
 
-    def _gain_moved(self, key, log, event):
-        self.gains[key] = _round3(10.0 ** event.new) if log else float(event.new)
+    def read_model(self):
+        """The controller's coefficient set the controls show: the plant's for "same" (str)."""
+        model = self.w["model"].value
+        return self.w["plant"].value if model == SAME_AS_PLANT else model
+
+    def _gain_set(self, key, value):
+        self.gains[key] = float(value)
         self._changed()
 
     def _controller_changed(self, event):
@@ -237,11 +243,12 @@ class TunerPage:
 
     def _sensor_enable(self):
         for key in ("sensor_resolution", "sensor_noise"):
-            self.w[key].disabled = self.w["Ts"].value == 0
+            self.f[key].disabled = self.w["Ts"].value == 0
         drive = bool(self.w["drive"].value)
-        self.w["valve_tau"].disabled = drive     # the drive and the valve lag exclude each other
+        self.f["valve_tau"].disabled = drive     # the drive and the valve lag exclude each other
         self.drive_box.visible = drive
         self.w["drive_Ts"].disabled = self.w["Ts"].value == 0
+        self.f["model_mass"].disabled = bool(self.w["same_mass"].value)
 
     def _drive_value(self, key):
         """A drive field in SI units; the setting as it was while the field still shows it."""
@@ -251,18 +258,27 @@ class TunerPage:
             return math.nan      # an emptied field: refused by the settings' check
         return before if shown == factor * before else float(shown) / factor
 
+    def _number(self, key):
+        """A number field's value in SI units; the setting itself while the field shows it."""
+        factor = NUMBER_FIELDS[key][1]
+        shown = self.f[key].value
+        before = (self.settings.controller_mass if key == "model_mass"
+                  else getattr(self.settings, key))
+        return before if shown == factor * before else float(shown) / factor
+
     def read_settings(self):
         """The settings the controls show now (TunerSettings)."""
         w = {key: widget.value for key, widget in self.w.items()}
+        n = {key: self._number(key) for key in NUMBER_FIELDS}
         sampled, drive = w["Ts"] > 0, bool(w["drive"])
         return TunerSettings(
             controller=w["controller"], plant=w["plant"], model=w["model"],
-            mass=float(w["mass"]), friction=w["friction"], coulomb=float(w["coulomb"]),
-            viscous=float(w["viscous"]), offset=w["offset"] / 1e3,
-            amplitude=w["amplitude"] / 1e3, valve_tau=0.0 if drive else w["valve_tau"] / 1e3,
-            Ts=float(w["Ts"]),
-            sensor_resolution=w["sensor_resolution"] / 1e6 if sampled else 0.0,
-            sensor_noise=w["sensor_noise"] / 1e6 if sampled else 0.0, T=float(w["T"]),
+            mass=n["mass"], model_mass=None if w["same_mass"] else n["model_mass"],
+            friction=w["friction"], coulomb=n["coulomb"], viscous=n["viscous"],
+            offset=n["offset"], amplitude=n["amplitude"],
+            valve_tau=0.0 if drive else n["valve_tau"], Ts=float(w["Ts"]),
+            sensor_resolution=n["sensor_resolution"] if sampled else 0.0,
+            sensor_noise=n["sensor_noise"] if sampled else 0.0, T=n["T"],
             drive=drive, **{key: self._drive_value(key) for key in DRIVE_FIELDS},
             drive_Ts=float(w["drive_Ts"]) if sampled and drive else 0.0,
             gains=dict(self.gains))
@@ -277,68 +293,6 @@ class TunerPage:
         self._update_export()
         number = self.runner.request(self.settings)
         self._status("running", number, f"run {number}: simulating ...")
-
-    # --- plots ---------------------------------------------------------------------
-    def _make_plots(self):
-        empty = {"t": [], **{name: [] for name in SIGNALS}}
-        self.source = ColumnDataSource(dict(empty), name="pmctl-current")
-        self.base_source = ColumnDataSource(dict(empty), name="pmctl-baseline")
-        options = {"height": 210, "sizing_mode": "stretch_width",
-                   "tools": "pan,box_zoom,reset,save", "toolbar_location": "right"}
-        x = figure(title="contraction x and reference x_ref", y_axis_label="mm", **options)
-        options["x_range"] = x.x_range
-        e = figure(title="tracking error e = x - x_ref", y_axis_label="mm", **options)
-        p = figure(title=PRESSURE_TITLES[False], y_axis_label="kPa", **options)
-        self.p_figure = p
-        u = figure(title="spool command u of the drive's valve (full opening at +/-1)",
-                   y_axis_label="u", y_range=(-1.1, 1.1), **(options | {"height": 150}))
-        d = figure(title="disturbance d and estimate d_hat", y_axis_label="N",
-                   x_axis_label="time [s]", **options)
-        base = {"source": self.base_source, "color": "#999999", "line_dash": "dashed",
-                "line_width": 1.5}
-        self.base_renderers = [x.line("t", "x", legend_label="baseline x", **base),
-                               e.line("t", "e", legend_label="baseline e", **base),
-                               p.line("t", "P", legend_label="baseline P", **base),
-                               d.line("t", "d_hat", legend_label="baseline d_hat", **base)]
-        x.line("t", "x_ref", source=self.source, color="black", line_dash="dotted",
-               legend_label="x_ref")
-        x.line("t", "x", source=self.source, color="#1f77b4", line_width=2, legend_label="x")
-        e.line("t", "e", source=self.source, color="#d62728", line_width=2, legend_label="e")
-        self.p_cmd = p.line("t", "P_cmd", source=self.source, color="#ff7f0e",
-                            legend_label="P_cmd (controller's, before valve or drive)")
-        p.line("t", "P", source=self.source, color="#2ca02c", line_width=2,
-               legend_label="P (at the muscle)")
-        u.line("t", "u", source=self.source, color="#17becf", line_width=1.5, legend_label="u")
-        d.line("t", "d", source=self.source, color="#9467bd", line_width=2, legend_label="d")
-        self.d_hat = d.line("t", "d_hat", source=self.source, color="#8c564b",
-                            legend_label="d_hat")
-        self.limits = [Span(location=0.0, dimension="width", line_color="#d62728",
-                            line_dash="dashed") for _ in range(2)]
-        self.band = BoxAnnotation(bottom=150, top=420, fill_color="#2ca02c", fill_alpha=0.08)
-        p.add_layout(self.band)
-        for span in self.limits:
-            p.add_layout(span)
-        for fig in (x, e, p, u, d):
-            fig.legend.location = "top_left"
-            fig.legend.click_policy = "hide"
-            fig.legend.label_text_font_size = "8pt"
-        for renderer in self.base_renderers:
-            renderer.visible = False
-        self.figures = (x, e, p, u, d)
-        panes = [pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.figures]
-        self.u_figure = u
-        u.visible = False          # only a drive has a spool (the pane follows its figure)
-        self.plots = pn.Column(*panes, sizing_mode="stretch_width")
-
-    @staticmethod
-    def _columns(resp):
-        data = {"t": resp.time}
-        for name in SIGNALS:
-            try:
-                data[name] = SCALE[name] * signal(resp, name)
-            except ValueError:
-                data[name] = np.full(resp.time.shape, np.nan)
-        return data
 
     # --- outputs -------------------------------------------------------------------
     def _make_outputs(self):
@@ -360,7 +314,7 @@ class TunerPage:
         export = pn.Card(downloads, pn.Tabs(("Python", self.snippet), ("JSON", self.json)),
                          title="Export: the loop as Python, the settings as JSON",
                          sizing_mode="stretch_width")
-        self.main = pn.Column(self.status, self.error, self.notes, self.plots,
+        self.main = pn.Column(self.status, self.error, self.notes, self.plots.layout,
                               pn.Row(self.table, pn.Column(pin, clear)), export,
                               sizing_mode="stretch_width")
 
@@ -412,14 +366,7 @@ class TunerPage:
         newest = run.number >= self.runner.latest
         if run.ok:
             self.last_good = run
-            self.source.data = self._columns(run.resp)
-            self.p_cmd.visible = "P_cmd" in run.resp.output_labels
-            self.d_hat.visible = "d_hat" in run.resp.output_labels
-            self.u_figure.visible = "u" in run.resp.output_labels
-            self.p_figure.title.text = PRESSURE_TITLES[run.settings.drive]
-            for span, value in zip(self.limits, run.pressure_limits, strict=True):
-                span.location = value / 1e3
-            self.band.bottom, self.band.top = (b / 1e3 for b in run.band)
+            self.plots.show(run)
             self.error.object = ""
             self.table.object = self._table_html()
             self.notes.object = self._warnings_html(run.warnings)
@@ -460,13 +407,10 @@ class TunerPage:
         if self.last_good is None:
             return
         self.baseline = self.last_good
-        self.base_source.data = self._columns(self.baseline.resp)
-        for renderer in self.base_renderers:
-            renderer.visible = True
+        self.plots.pin(self.baseline)
         self.table.object = self._table_html()
 
     def _clear(self, event=None):
         self.baseline = None
-        for renderer in self.base_renderers:
-            renderer.visible = False
+        self.plots.clear()
         self.table.object = self._table_html()

@@ -476,7 +476,7 @@ def test_page_shows_the_run_of_its_controls(extra_controller):
     assert page.baseline.settings.controller == "pbcndo"
 
     good = page.last_good
-    page.w["offset"].value = 100.0                  # x_ref(0) = 85 mm: H1 < 0
+    page.f["offset"].input.value = 100.0           # x_ref(0) = 85 mm: H1 < 0
     assert _settled(page)
     assert page.last_good is good
     assert "H1" in page.error.object
@@ -490,19 +490,20 @@ def test_page_switches_the_drive_on_and_shows_its_warning():
     page = TunerPage(TunerSettings(T=1.0, valve_tau=0.02), debounce=0.0)
     assert _settled(page)
     assert not page.drive_box.visible
-    assert not page.u_figure.visible
-    assert not page.w["valve_tau"].disabled
+    assert not page.plots.u_figure.visible
+    assert not page.f["valve_tau"].disabled
     page.w["drive"].value = True
     assert _settled(page)
-    assert page.w["valve_tau"].disabled
+    assert page.f["valve_tau"].disabled
     assert page.drive_box.visible
     assert page.settings.drive
     assert page.settings.valve_tau == 0.0
     assert page.last_good.settings == page.settings
     assert page.last_good.metrics == run_settings(page.settings).metrics
-    assert page.u_figure.visible
-    assert page.p_cmd.visible
-    assert page.source.data["P"] == pytest.approx(1e-3 * pmctl.signal(page.last_good.resp, "P"))
+    assert page.plots.u_figure.visible
+    assert page.plots.p_cmd.visible
+    assert page.plots.source.data["P"] == pytest.approx(
+        1e-3 * pmctl.signal(page.last_good.resp, "P"))
     assert page.settings.drive_flow == DATASHEET_FLOW      # the field shows 700 l/min
     assert page.w["drive_flow"].value == pytest.approx(700.0)
     assert "pneumatics=drive" in page.snippet.object
@@ -646,3 +647,51 @@ def test_page_shows_a_failures_way_out_and_its_warnings():
     assert "id='pmctl-warnings'" in page.notes.object
     assert "sample period Ts = 0.02 s is unstable" in page.notes.object
     page.runner.close()
+
+
+# --- the controller's model apart from the plant --------------------------------------
+
+
+def test_the_controllers_mass_and_set_apart_from_the_plants():
+    settings = TunerSettings(mass=3.0, model_mass=2.0, model="plant", plant="C1", T=1.0)
+    loop = build_loop(settings)
+    assert loop.params["plant.M"] == 3.0
+    assert loop.params["pbc.M"] == loop.params["ndo.M"] == 2.0
+    run = run_settings(settings)
+    controller, observer = pmctl.controller_blocks("pbcndo", "C1", M=2.0)
+    by_hand = pmctl.simulate(pmctl.closed_loop(controller, observer=observer,
+                                               plant=pmctl.muscle_plant("C1", M=3.0),
+                                               disturbance=pmctl.friction(10.0)), T=1.0)
+    assert run.metrics == pmctl.metrics(by_hand)
+    namespace, _ = _exec_snippet(settings)
+    assert pmctl.metrics(namespace["resp"]) == run.metrics
+    assert TunerSettings.from_json(settings.to_json()) == settings
+    # by default the controller's mass is the plant's: no mismatch
+    assert build_loop(TunerSettings(mass=4.0)).params["pbc.M"] == 4.0
+    with pytest.raises(ValueError, match=r"model_mass .* must be a finite number > 0 kg"):
+        TunerSettings(model_mass=0.0).check()
+
+
+# --- number fields ------------------------------------------------------------------
+
+
+def test_a_number_field_refuses_values_outside_its_bound():
+    pytest.importorskip("panel")
+    from pmctl.app.fields import SliderField  # noqa: PLC0415
+
+    bound = pmctl.pbc_controller().pmctl_block.bounds["eta_gain"]       # >= 0 N s/m
+    seen = []
+    field = SliderField("pbc.eta_gain", "eta_gain [N s/m]", 0.5, 5000.0, 50.0, bound=bound,
+                        log=True, on_change=seen.append)
+    field.input.value = 20000.0                 # beyond the slider: taken, the range widens
+    assert seen == [20000.0]
+    assert field.slider.end == pytest.approx(math.log10(20000.0))
+    field.input.value = -1.0
+    assert seen == [20000.0]                    # refused: nothing runs
+    assert field.input.value == 20000.0
+    assert field.refused == ("-1 refused: pbc.eta_gain (damping injection gain eta_gain) "
+                             "must be >= 0 N s/m; it stays 20000")
+    field.slider.value = math.log10(123.4)      # a drag: 3 significant digits
+    assert seen[-1] == 123.0
+    assert field.input.value == 123.0
+    assert field.refused == ""

@@ -222,10 +222,10 @@ def test_an_undefined_law_shows_its_message_and_the_page_stays_usable(page):
 
 def test_the_exported_snippet_reproduces_the_shown_rms(page):
     request = _status(page)[1]
-    _drag(page, "mass M", 0.5)               # 0.5 ... 10 kg
+    _drag(page, "mass M of the plant", 0.5)               # 0.5 ... 10 kg
     _drag(page, "c2 [N s/m]", 0.3)
     assert _settled(page, after=request) == "done"
-    mass = _shown_value(page, "mass M")
+    mass = _shown_value(page, "mass M of the plant")
     assert mass != 3.0
     code = page.locator("#pmctl-snippet").inner_text()
     assert f"M={mass!r}" in code
@@ -262,7 +262,7 @@ def test_baseline_and_screenshot(page):
 def test_the_pneumatic_drive_shows_the_chamber_pressure(page):
     page.locator(".card-header", has_text="Realistic rig").click()
     page.get_by_text("pneumatic drive (valve flow").wait_for(timeout=30000)
-    drive = page.locator("input[type=checkbox]")          # the page's only checkbox
+    drive = _checkbox(page, "pneumatic drive (valve flow")
     assert drive.count() == 1
     valve_lag = _slider(page, "valve lag")
     assert valve_lag.locator("[disabled]").count() == 0
@@ -289,3 +289,91 @@ def test_the_pneumatic_drive_shows_the_chamber_pressure(page):
     assert page.locator(".bk-Figure").nth(3).is_visible()       # the spool's plot
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "tuner-drive.png"), full_page=True)
+
+
+def _field(tab, key):
+    """The number field beside the slider of ``key`` (a gain's or a setting's)."""
+    return tab.locator(f".pmctl-field-{key.replace('.', '-')} input")
+
+
+def _type(tab, key, value):
+    field = _field(tab, key)
+    field.fill(str(value))
+    field.press("Enter")
+
+
+def _checkbox(tab, label):
+    return tab.locator(".bk-Checkbox", has_text=label).locator("input[type=checkbox]")
+
+
+def _select(tab, label, option):
+    tab.locator(".bk-input-group", has_text=label).locator("select").select_option(label=option)
+
+
+def test_typed_values_run_and_out_of_range_values_are_refused(page):
+    request = _status(page)[1]
+    _type(page, "pbc.eta_gain", 500)
+    assert _settled(page, after=request) == "done"
+    assert _shown_value(page, "eta_gain") == 500.0           # the slider follows the field
+    resp = pmctl.simulate(paper_loop("pbcndo", "C2", eta_gain=500.0))
+    assert _rms_shown(page) == _mm(pmctl.metrics(resp)["rms_error"])
+
+    # refused in the page, with the bound that the block documents (eta >= 0, M > 0)
+    for key, value, bound in (
+            ("pbc.eta_gain", -5, pmctl.pbc_controller().pmctl_block.bounds["eta_gain"]),
+            ("mass", 0, pmctl.muscle_plant("C").pmctl_block.bounds["M"])):
+        request = _status(page)[1]
+        _type(page, key, value)
+        refusal = page.locator(f".pmctl-refused[data-key='{key}']")
+        refusal.wait_for(timeout=30000)
+        assert f"must be {bound.describe()}" in refusal.inner_text()
+        assert f"{value} refused" in refusal.inner_text()
+        page.wait_for_timeout(500)
+        assert _status(page)[1] == request                   # no run was asked for
+    assert bound.describe() == "> 0 kg"
+    assert float(_field(page, "pbc.eta_gain").input_value()) == 500.0   # back to the value
+    assert float(_field(page, "mass").input_value()) == 3.0
+
+
+def test_a_diverging_sampled_run_explains_itself(page):
+    page.locator(".card-header", has_text="Realistic rig").click()
+    for key, value in (("mass", 0.5), ("ndo.c2", 60000)):
+        request = _status(page)[1]
+        _type(page, key, value)
+        _settled(page, after=request)
+    request = _status(page)[1]
+    _select(page, "sample period Ts", "20 ms")
+    assert _settled(page, after=request) == "failed"
+    message = page.locator("#pmctl-error").inner_text()
+    # the observer's forward-Euler step 1 - c2 Ts / M = 1 - 2400: its state runs away
+    assert "the state ndo_z ran away" in message
+    assert f"c2 Ts / M = 60000 x 0.02 / 0.5 = {60000 * 0.02 / 0.5:.4g}" in message
+    assert f"2 M / c2 = {2 * 0.5 / 60000:.3g} s" in message
+    assert f"c2 below 2 M / Ts = {2 * 0.5 / 0.02:.4g} N s/m" in message
+    assert "Way out" in message
+    warnings = page.locator("#pmctl-warnings")
+    assert warnings.is_visible()
+    assert "sample period Ts = 0.02 s is unstable" in warnings.inner_text()
+
+
+def test_the_controllers_model_apart_from_the_plant(page):
+    _checkbox(page, "controller's model mass same as plant").uncheck()
+    request = _status(page)[1]
+    _type(page, "model_mass", 2)
+    assert _settled(page, after=request) == "done"
+    controller, observer = pmctl.controller_blocks("pbcndo", "C", M=2.0)
+    resp = pmctl.simulate(pmctl.closed_loop(controller, observer=observer,
+                                            plant=pmctl.muscle_plant("C2", M=3.0),
+                                            disturbance=pmctl.friction(10.0)))
+    assert _rms_shown(page) == _mm(pmctl.metrics(resp)["rms_error"])
+    settings = TunerSettings.from_json(page.locator("#pmctl-json").inner_text())
+    assert (settings.mass, settings.model_mass) == (3.0, 2.0)
+
+    request = _status(page)[1]
+    _select(page, "controller's model coefficients", "same as plant")
+    assert _settled(page, after=request) == "done"
+    controller, observer = pmctl.controller_blocks("pbcndo", "C2", M=2.0)
+    resp = pmctl.simulate(pmctl.closed_loop(controller, observer=observer,
+                                            plant=pmctl.muscle_plant("C2", M=3.0),
+                                            disturbance=pmctl.friction(10.0)))
+    assert _rms_shown(page) == _mm(pmctl.metrics(resp)["rms_error"])
