@@ -2,14 +2,14 @@
 
 The script calls the public functions that :func:`~pmctl.app.runs.build_loop` and
 :func:`~pmctl.app.runs.run_settings` call, with the settings' values written out
-exactly (``repr`` of each float), so that running it prints the RMS error the page
-shows. The tests execute it and compare.
+exactly (``repr`` of each float), so that running it prints the metrics the page shows,
+in the page's units and digits. The tests execute it and compare.
 """
 
 from __future__ import annotations
 
 from ..model.coefficients import TABLE1
-from .runs import DRIVE_NOMINAL_X, SAMPLED_TOLERANCES, drive_values
+from .runs import DRIVE_NOMINAL_X, METRIC_DISPLAY, SAMPLED_TOLERANCES, drive_values
 from .settings import STATIC_RATIO
 
 __all__ = ["python_snippet"]
@@ -34,9 +34,10 @@ def python_snippet(settings):
     -------
     str
         Python source: imports, the loop built with :func:`pmctl.controller_blocks`
-        and :func:`pmctl.closed_loop`, the gains as ``params``, the run and a line
-        printing ``metrics(resp)["rms_error"]``; it defines ``loop``, ``params``
-        and ``resp``.
+        and :func:`pmctl.closed_loop`, the gains as ``params``, the run and lines
+        printing :func:`pmctl.metrics` as the page's table shows them (4 significant
+        digits, in mm, mm s, mm^2 s, kPa, s); it defines ``loop``, ``params`` and
+        ``resp``.
 
     Examples
     --------
@@ -44,7 +45,8 @@ def python_snippet(settings):
     >>> code = python_snippet(TunerSettings(T=0.5, gains={"pbc.eta_gain": 500.0}))
     >>> namespace = {}
     >>> exec(code, namespace)                                  # doctest: +ELLIPSIS
-    RMS error ... m
+    RMS error: ... mm
+    ...
     >>> namespace["params"]
     {'pbc.eta_gain': 500.0}
     """
@@ -104,5 +106,11 @@ def python_snippet(settings):
                   "params=params,", f"                        {tolerances})"]
     else:
         lines.append(f"resp = pmctl.simulate(loop, T={s.T!r}, params=params)")
-    lines.append('print(f"RMS error {pmctl.metrics(resp)[\'rms_error\']:.6g} m")')
+    lines += ["", "# the metrics as the page shows them: (label, factor from SI, unit)",
+              "METRICS = {"]
+    lines += [f"    {key!r}: {entry!r}," for key, entry in METRIC_DISPLAY.items()]
+    lines += ["}", "for key, value in pmctl.metrics(resp).items():",
+              "    if key in METRICS:",
+              "        label, factor, unit = METRICS[key]",
+              '        print(f"{label}: {factor * value:.4g} {unit}")']
     return "\n".join(lines) + "\n"

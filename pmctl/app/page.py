@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import asyncio
 import html
-import io
 import math
 from functools import partial
 from pathlib import Path
@@ -26,6 +25,7 @@ import panel as pn
 from ..blocks import loops
 from ..blocks._block import Bound
 from ..model.coefficients import TABLE1
+from .downloads import ExportBar
 from .export import python_snippet
 from .failures import describe_settings
 from .fields import SliderField, scaled_bound
@@ -306,15 +306,12 @@ class TunerPage:
         clear.on_click(self._clear)
         self.snippet = pn.pane.HTML("", sizing_mode="stretch_width")
         self.json = pn.pane.HTML("", sizing_mode="stretch_width")
-        downloads = pn.Row(
-            pn.widgets.FileDownload(callback=lambda: io.StringIO(python_snippet(self.settings)),
-                                    filename="pmctl_loop.py", label="download .py"),
-            pn.widgets.FileDownload(callback=lambda: io.StringIO(self.settings.to_json()),
-                                    filename="pmctl_tuner.json", label="download .json"))
-        export = pn.Card(downloads, pn.Tabs(("Python", self.snippet), ("JSON", self.json)),
-                         title="Export: the loop as Python, the settings as JSON",
+        self.export_bar = ExportBar(lambda: self.settings)
+        export = pn.Card(pn.Tabs(("Python", self.snippet), ("JSON", self.json)),
+                         title="The loop as Python, the settings as JSON",
                          sizing_mode="stretch_width")
-        self.main = pn.Column(self.status, self.error, self.notes, self.plots.layout,
+        self.main = pn.Column(self.status, self.export_bar.layout, self.error, self.notes,
+                              self.plots.layout,
                               pn.Row(self.table, pn.Column(pin, clear)), export,
                               sizing_mode="stretch_width")
 
@@ -344,6 +341,7 @@ class TunerPage:
             code = f"# settings not valid: {exc}"
         self.snippet.object = f"<pre id='pmctl-snippet'>{html.escape(code)}</pre>"
         self.json.object = f"<pre id='pmctl-json'>{html.escape(self.settings.to_json())}</pre>"
+        self.export_bar.enable(self.settings)
 
     # --- results -------------------------------------------------------------------
     def _from_worker(self, run):

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+import zipfile
 
 import pytest
 
@@ -196,7 +197,10 @@ def test_exported_snippet_reproduces_the_run(case, muscle_file):
     assert run.ok, run.error
     namespace, printed = _exec_snippet(settings)
     assert pmctl.metrics(namespace["resp"]) == run.metrics      # the same numbers, exactly
-    assert printed == f"RMS error {run.metrics['rms_error']:.6g} m\n"
+    # in the page's units and digits: mm and kPa with 4 significant digits, a line a metric
+    assert f"RMS error: {1e3 * run.metrics['rms_error']:.4g} mm\n" in printed
+    assert f"peak pressure: {1e-3 * run.metrics['peak_pressure']:.4g} kPa\n" in printed
+    assert printed.count("\n") == len(run.metrics)
     assert namespace["params"] == settings.gains
     if case == "file":
         assert run.band == (160e3, 400e3)
@@ -695,3 +699,56 @@ def test_a_number_field_refuses_values_outside_its_bound():
     assert seen[-1] == 123.0
     assert field.input.value == 123.0
     assert field.refused == ""
+
+
+# --- C code and FMU ---------------------------------------------------------------------
+
+
+def test_the_c_code_zip_is_the_pages_controller(tmp_path):
+    from pmctl.app.deploy import c_code  # noqa: PLC0415
+    from pmctl.codegen import build  # noqa: PLC0415
+
+    settings = TunerSettings(Ts=0.005, T=1.0, model_mass=2.0, gains={"pbc.eta_gain": 500.0})
+    download = c_code(settings)
+    archive = zipfile.ZipFile(io.BytesIO(download.data))
+    assert sorted(archive.namelist()) == ["pmctl_ctrl.c", "pmctl_ctrl.h", "pmctl_ctrl.json",
+                                          "pmctl_tuner.json"]
+    manifest = json.loads(archive.read("pmctl_ctrl.json"))
+    assert manifest["params"]["Ts"] == 0.005
+    assert manifest["params"]["pbc.eta_gain"] == 500.0
+    assert manifest["params"]["pbc.M"] == manifest["params"]["ndo.M"] == 2.0   # the model's
+    assert TunerSettings.from_json(archive.read("pmctl_tuner.json").decode()) == settings
+    # software in the loop: the compiled zip in place of the Python blocks, the same run
+    archive.extractall(tmp_path)
+    compiled = build(tmp_path)
+    with pytest.warns(UserWarning, match="within a factor 2"):
+        resp = simulate_sampled(build_loop(settings), T=1.0, Ts=0.005, digital=compiled,
+                                params=settings.gains, rtol=1e-8, atol=1e-10)
+    assert pmctl.metrics(resp) == pytest.approx(run_settings(settings).metrics, rel=1e-9)
+    assert any("within a factor 2 of the largest stable Ts" in w for w in download.warnings)
+
+
+def test_the_fmu_carries_the_gains_and_the_sample_period():
+    from pmctl.app.deploy import fmu  # noqa: PLC0415
+
+    download = fmu(TunerSettings(controller="pid", Ts=0.002, gains={"pid.kp": 2.5e7}))
+    assert download.filename == "pmctl_ctrl.fmu"
+    archive = zipfile.ZipFile(io.BytesIO(download.data))
+    names = archive.namelist()
+    assert "modelDescription.xml" in names
+    assert any(n.startswith("binaries/") and n.endswith("pmctl_ctrl.so") for n in names)
+    description = archive.read("modelDescription.xml").decode()
+    assert 'stepSize="0.002"' in description
+    kp = description.split('name="pid.kp"', 1)[1].split("</ScalarVariable>", 1)[0]
+    assert 'start="25000000.0"' in kp
+
+
+@pytest.mark.parametrize(("settings", "words"), [
+    (TunerSettings(), "choose a sample period Ts > 0 s"),
+    (TunerSettings(controller="smc", Ts=0.005), "choose one of those controllers"),
+])
+def test_c_code_is_refused_with_a_way_out(settings, words):
+    from pmctl.app.deploy import c_code  # noqa: PLC0415
+
+    with pytest.raises(ValueError, match=words):
+        c_code(settings)

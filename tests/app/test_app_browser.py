@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 import urllib.request
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -377,3 +378,35 @@ def test_the_controllers_model_apart_from_the_plant(page):
                                             plant=pmctl.muscle_plant("C2", M=3.0),
                                             disturbance=pmctl.friction(10.0)))
     assert _rms_shown(page) == _mm(pmctl.metrics(resp)["rms_error"])
+
+
+def test_c_code_and_fmu_download_above_the_fold(page):
+    c_code = page.get_by_role("button", name="C code (.zip)")
+    fmu = page.get_by_role("button", name="FMU")
+    for button in (c_code, fmu):                    # within the first 1050 px of the page
+        box = button.bounding_box()
+        assert box is not None
+        assert box["y"] + box["height"] < 1050
+    assert c_code.is_disabled()                     # a continuous run has no sample period
+    assert "choose Ts > 0" in page.locator("#pmctl-export").inner_text()
+
+    page.locator(".card-header", has_text="Realistic rig").click()
+    request = _status(page)[1]
+    _select(page, "sample period Ts", "5 ms")
+    _settled(page, after=request)
+    request = _status(page)[1]
+    _type(page, "pbc.eta_gain", 120)
+    _settled(page, after=request)
+    with page.expect_download(timeout=60000) as info:
+        c_code.click()
+    archive = zipfile.ZipFile(info.value.path())
+    assert {"pmctl_ctrl.c", "pmctl_ctrl.h", "pmctl_ctrl.json"} <= set(archive.namelist())
+    params = json.loads(archive.read("pmctl_ctrl.json"))["params"]
+    assert (params["Ts"], params["pbc.eta_gain"]) == (0.005, 120.0)
+    assert "Ts = 5 ms" in page.locator("#pmctl-export").inner_text()
+    with page.expect_download(timeout=120000) as info:
+        fmu.click()
+    description = zipfile.ZipFile(info.value.path()).read("modelDescription.xml").decode()
+    assert 'stepSize="0.005"' in description
+    eta = description.split('name="pbc.eta_gain"', 1)[1].split("</ScalarVariable>", 1)[0]
+    assert 'start="120.0"' in eta
