@@ -310,9 +310,14 @@ class TunerPage:
         export = pn.Card(pn.Tabs(("Python", self.snippet), ("JSON", self.json)),
                          title="The loop as Python, the settings as JSON",
                          sizing_mode="stretch_width")
+        self.shown = pn.pane.HTML("", sizing_mode="stretch_width", margin=(0, 10))
+        self.base_info = pn.pane.HTML(self._baseline_html(), sizing_mode="stretch_width",
+                                      margin=(0, 10))
         self.main = pn.Column(self.status, self.export_bar.layout, self.error, self.notes,
-                              self.plots.layout,
-                              pn.Row(self.table, pn.Column(pin, clear)), export,
+                              pn.Row(self.table, pn.Column(pin, clear, self.base_info,
+                                                           sizing_mode="stretch_width"),
+                                     sizing_mode="stretch_width"),
+                              self.shown, self.plots.layout, export,
                               sizing_mode="stretch_width")
 
     def _status(self, state, number, text):
@@ -330,9 +335,20 @@ class TunerPage:
             rows.append(f"<tr data-key='{key}'><td>{label}</td><td>{unit}</td>"
                         f"<td class='current' style='text-align:right'>{cells[0]}</td>"
                         f"<td class='baseline' style='text-align:right'>{cells[1]}</td></tr>")
-        return ("<table id='pmctl-metrics' style='border-collapse:collapse'><tr><th>metric"
-                "</th><th>unit</th><th>current</th><th>baseline</th></tr>" + "".join(rows)
-                + "</table>")
+        heads = "".join(f"<th style='text-align:{align}'>{name}</th>" for name, align in (
+            ("metric", "left"), ("unit", "left"), ("current", "right"), ("baseline", "right")))
+        return ("<style>#pmctl-metrics td, #pmctl-metrics th {padding:1px 10px 1px 0;"
+                "border-bottom:1px solid #eee;font-size:90%}</style>"
+                "<table id='pmctl-metrics' style='border-collapse:collapse'>"
+                f"<tr>{heads}</tr>" + "".join(rows) + "</table>")
+
+    def _baseline_html(self):
+        if self.baseline is None:
+            text = "no baseline pinned: 'pin as baseline' keeps the run shown, dashed grey"
+        else:
+            text = (f"baseline: run {self.baseline.number}, "
+                    f"{describe_settings(self.baseline.settings)}")
+        return f"<small id='pmctl-baseline-settings'>{html.escape(text)}</small>"
 
     def _update_export(self):
         try:
@@ -365,6 +381,8 @@ class TunerPage:
         if run.ok:
             self.last_good = run
             self.plots.show(run)
+            self.shown.object = (f"<small id='pmctl-shown'>the plots show run {run.number}: "
+                                 f"{html.escape(describe_settings(run.settings))}</small>")
             self.error.object = ""
             self.table.object = self._table_html()
             self.notes.object = self._warnings_html(run.warnings)
@@ -406,9 +424,11 @@ class TunerPage:
             return
         self.baseline = self.last_good
         self.plots.pin(self.baseline)
+        self.base_info.object = self._baseline_html()
         self.table.object = self._table_html()
 
     def _clear(self, event=None):
         self.baseline = None
         self.plots.clear()
+        self.base_info.object = self._baseline_html()
         self.table.object = self._table_html()

@@ -4,13 +4,17 @@
 controller's limits and the identified band), a drive's spool command and the
 disturbance with its estimate. Their data sources are named ``pmctl-current`` and
 ``pmctl-baseline`` (the browser tests read them), in the page's units (mm, kPa, N).
+Each figure's legend sits above its traces, in a row, (named ``pmctl-legend-<signal>``:
+x, e, P, u, d) and lists only the lines the run draws (no baseline before one is
+pinned, no P_cmd or d_hat where the loop has none); a click on an entry hides its line.
+The pressure axis (``pmctl-range-P``) always spans the controller's limits.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import panel as pn
-from bokeh.models import BoxAnnotation, ColumnDataSource, Span
+from bokeh.models import BoxAnnotation, ColumnDataSource, Legend, Range1d, Span
 from bokeh.plotting import figure
 
 from ..sim.signals import signal
@@ -57,7 +61,9 @@ class TunerPlots:
         x = figure(title="contraction x and reference x_ref", y_axis_label="mm", **options)
         options["x_range"] = x.x_range
         e = figure(title="tracking error e = x - x_ref", y_axis_label="mm", **options)
-        p = figure(title=PRESSURE_TITLES[False], y_axis_label="kPa", **options)
+        self.p_range = Range1d(-30.0, 630.0, name="pmctl-range-P")
+        p = figure(title=PRESSURE_TITLES[False], y_axis_label="kPa", y_range=self.p_range,
+                   **options)
         self.p_figure = p
         u = figure(title="spool command u of the drive's valve (full opening at +/-1)",
                    y_axis_label="u", y_range=(-1.1, 1.1), **(options | {"height": 150}))
@@ -87,37 +93,75 @@ class TunerPlots:
         p.add_layout(self.band)
         for span in self.limits:
             p.add_layout(span)
-        for fig in (x, e, p, u, d):
-            fig.legend.location = "top_left"
-            fig.legend.click_policy = "hide"
-            fig.legend.label_text_font_size = "8pt"
-        for renderer in self.base_renderers:
-            renderer.visible = False
         self.figures = (x, e, p, u, d)
+        self._items = {}
+        for fig, name in zip(self.figures, ("x", "e", "P", "u", "d"), strict=True):
+            inside = fig.legend[0]
+            legend = Legend(items=list(inside.items), name=f"pmctl-legend-{name}",
+                            click_policy="hide", label_text_font_size="8pt",
+                            orientation="horizontal", location="top_left", margin=0,
+                            padding=2, spacing=12, border_line_alpha=0)
+            fig.center = [m for m in fig.center if not isinstance(m, Legend)]
+            fig.add_layout(legend, "above")    # over the traces' area, never on the traces
+            self._items[legend] = list(inside.items)
+        self.drawn = {r: True for fig in self.figures for r in fig.renderers}
+        for renderer in self.base_renderers:
+            renderer.visible = self.drawn[renderer] = False
+        self._list_drawn()
         panes = [pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.figures]
         self.u_figure = u
         u.visible = False          # only a drive has a spool (the pane follows its figure)
         self.layout = pn.Column(*panes, sizing_mode="stretch_width")
 
+    def _draw(self, renderer, drawn):
+        self.drawn[renderer] = renderer.visible = bool(drawn)
+
+    def _list_drawn(self):
+        """Each legend lists the lines drawn (a line hidden by a click stays listed)."""
+        for legend, items in self._items.items():
+            legend.items = [item for item in items
+                            if all(self.drawn.get(r, True) for r in item.renderers)]
+
     def show(self, run):
         """Draw a successful :class:`~pmctl.app.TunerRun`."""
         labels = run.resp.output_labels
-        self.source.data = columns(run.resp)
-        self.p_cmd.visible = "P_cmd" in labels
-        self.d_hat.visible = "d_hat" in labels
+        data = columns(run.resp)
+        self.source.data = data
+        self._draw(self.p_cmd, "P_cmd" in labels)
+        self._draw(self.d_hat, "d_hat" in labels)
         self.u_figure.visible = "u" in labels
         self.p_figure.title.text = PRESSURE_TITLES[run.settings.drive]
         for span, value in zip(self.limits, run.pressure_limits, strict=True):
             span.location = value / 1e3
         self.band.bottom, self.band.top = (b / 1e3 for b in run.band)
+        self._pressure_range(data)
+        self._list_drawn()
+
+    def _pressure_range(self, data):
+        """The pressure axis over the limits, the band and the run's pressures, 5 % more."""
+        ends = [self.band.bottom, self.band.top]
+        ends += [span.location for span in self.limits if np.isfinite(span.location)]
+        for name in ("P", "P_cmd"):
+            values = np.asarray(data[name], dtype=float)
+            values = values[np.isfinite(values)]
+            if values.size:
+                ends += [float(values.min()), float(values.max())]
+        if self.base_renderers[2].visible:
+            values = np.asarray(self.base_source.data["P"], dtype=float)
+            ends += [float(np.nanmin(values)), float(np.nanmax(values))]
+        low, high = min(ends), max(ends)
+        margin = 0.05 * (high - low) if high > low else 1.0
+        self.p_range.start, self.p_range.end = low - margin, high + margin
 
     def pin(self, run):
         """Draw ``run`` as the baseline (dashed grey)."""
         self.base_source.data = columns(run.resp)
         for renderer in self.base_renderers:
-            renderer.visible = True
+            self._draw(renderer, True)
+        self._list_drawn()
 
     def clear(self):
         """Hide the baseline."""
         for renderer in self.base_renderers:
-            renderer.visible = False
+            self._draw(renderer, False)
+        self._list_drawn()

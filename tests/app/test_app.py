@@ -752,3 +752,20 @@ def test_c_code_is_refused_with_a_way_out(settings, words):
 
     with pytest.raises(ValueError, match=words):
         c_code(settings)
+
+
+def test_the_pressure_legend_lists_P_cmd_only_behind_a_valve():
+    TunerPage = pytest.importorskip("pmctl.app.page").TunerPage
+
+    def labels(page):
+        legend = next(m for m in page.plots.p_figure.above if m.name == "pmctl-legend-P")
+        return [item.label.value for item in legend.items]
+
+    page = TunerPage(TunerSettings(T=1.0, valve_tau=0.02), debounce=0.0)
+    assert _settled(page)
+    assert "P_cmd" in page.last_good.resp.output_labels
+    assert labels(page) == ["P_cmd (controller's, before valve or drive)", "P (at the muscle)"]
+    page.f["valve_tau"].input.value = 0.0                     # no valve: P is the command
+    assert _settled(page)
+    assert labels(page) == ["P (at the muscle)"]
+    page.runner.close()

@@ -13,6 +13,7 @@ import io
 import json
 import os
 import queue
+import re
 import socket
 import subprocess
 import sys
@@ -308,7 +309,8 @@ def _checkbox(tab, label):
 
 
 def _select(tab, label, option):
-    tab.locator(".bk-input-group", has_text=label).locator("select").select_option(label=option)
+    title = tab.locator("label", has_text=re.compile(f"^{re.escape(label)}$"))
+    tab.locator(".bk-input-group", has=title).locator("select").select_option(label=option)
 
 
 def test_typed_values_run_and_out_of_range_values_are_refused(page):
@@ -410,3 +412,46 @@ def test_c_code_and_fmu_download_above_the_fold(page):
     assert 'stepSize="0.005"' in description
     eta = description.split('name="pbc.eta_gain"', 1)[1].split("</ScalarVariable>", 1)[0]
     assert 'start="120.0"' in eta
+
+
+def _legend(tab, name):
+    return tab.evaluate(f"() => Bokeh.documents[0].get_model_by_name('pmctl-legend-{name}')"
+                        ".items.map(item => item.label.value)")
+
+
+def test_legends_list_the_lines_drawn_outside_the_traces_and_the_limits_show(page):
+    # the default loop has no valve (no P_cmd output) and no baseline yet
+    assert "P_cmd" not in pmctl.closed_loop("pbcndo").output_labels
+    assert _legend(page, "x") == ["x_ref", "x"]
+    assert _legend(page, "P") == ["P (at the muscle)"]
+    assert _legend(page, "d") == ["d", "d_hat"]
+    outside = page.evaluate("() => {const doc = Bokeh.documents[0]; return ['x', 'e', 'P', "
+                            "'d'].map(n => {const legend = doc.get_model_by_name("
+                            "'pmctl-legend-' + n); return [...doc.all_models].some(m => "
+                            "m.above !== undefined && m.above.includes(legend))})}")
+    assert outside == [True, True, True, True]            # above the traces, not on them
+    # the controller's documented pressure limits lie within the pressure axis
+    limits = pmctl.pbc_controller().params
+    axis = page.evaluate("() => {const r = Bokeh.documents[0].get_model_by_name("
+                         "'pmctl-range-P'); return [r.start, r.end]}")
+    assert axis[0] < 1e-3 * limits["pbc.P_min"] < 1e-3 * limits["pbc.P_max"] < axis[1]
+    # the metrics, RMS included, within a 1050 px window
+    rms_row = page.locator("#pmctl-metrics tr[data-key='rms_error']").bounding_box()
+    assert rms_row["y"] + rms_row["height"] < 1050
+
+    request = _status(page)[1]
+    _type(page, "pbc.eta_gain", 500)
+    assert _settled(page, after=request) == "done"
+    page.get_by_role("button", name="pin as baseline").click()
+    base = page.locator("#pmctl-baseline-settings")
+    base.filter(has_text="baseline: run").wait_for(timeout=30000)
+    assert "pbcndo (eta_gain 500, " in base.inner_text()
+    assert "plant C2 at 3 kg" in base.inner_text()
+    assert _legend(page, "x") == ["baseline x", "x_ref", "x"]
+
+    request = _status(page)[1]
+    _select(page, "controller", "pid")                   # no observer: no d_hat
+    assert _settled(page, after=request) == "done"
+    assert _legend(page, "d") == ["baseline d_hat", "d"]
+    assert page.locator("#pmctl-shown").inner_text().startswith(
+        f"the plots show run {_status(page)[1]}: pid (kp ")
