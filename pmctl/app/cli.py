@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+
 from .._cli import fail
 from ..model.files import coefficients_argument
 
@@ -46,6 +48,13 @@ def serve(port=5006, *, address="localhost", coeffs=None):
     -------
     bokeh.server.server.Server
         Listening already; ``server.start()`` and ``server.io_loop.start()`` run it.
+        Each session's page shows its first run in the document it first sends; that
+        run and the page's imports are done here once (:func:`warm_up`).
+
+    Raises
+    ------
+    OSError
+        When the port is in use, naming it and a way out.
     """
     try:
         import panel as pn  # noqa: PLC0415 - the 'app' extra
@@ -57,9 +66,34 @@ def serve(port=5006, *, address="localhost", coeffs=None):
     if not (isinstance(port, int) and 1 <= port <= 65535):
         raise ValueError(f"port must be an integer from 1 to 65535, got {port!r}")
     origins = sorted({f"{host}:{port}" for host in ("localhost", "127.0.0.1", address)})
-    return pn.serve({"/": lambda: make_page(coeffs=coeffs).layout}, port=port,
-                    address=address, websocket_origin=origins, show=False, start=False,
-                    title="pmctl tuner", threaded=False, verbose=False)
+    try:
+        server = pn.serve({"/": lambda: make_page(coeffs=coeffs).layout}, port=port,
+                          address=address, websocket_origin=origins, show=False, start=False,
+                          title="pmctl tuner", threaded=False, verbose=False)
+    except OSError as exc:
+        if exc.errno != errno.EADDRINUSE:
+            raise
+        raise OSError(exc.errno, f"port {port} on {address} is already in use (another "
+                      f"pmctl app or server?): stop it, or choose a free port with --port, "
+                      f"e.g. --port {port + 1 if port < 65535 else 5006}") from None
+    warm_up(coeffs)
+    return server
+
+
+def warm_up(coeffs=None):
+    """Do a first page's work before any browser asks: imports, its figures, its first run.
+
+    Parameters
+    ----------
+    coeffs : str, optional
+        As for :func:`serve`; the run of its initial settings is kept for every session.
+    """
+    from . import make_page  # noqa: PLC0415
+    from .runs import first_run  # noqa: PLC0415
+
+    page = make_page(coeffs=coeffs)
+    page.runner.close()
+    first_run(page.read_settings().to_json())
 
 
 def _run(args):

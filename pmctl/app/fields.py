@@ -105,11 +105,11 @@ class SliderField:
         self.input = pn.widgets.FloatInput(value=self.value, width=100, margin=(18, 5, 0, 0),
                                            css_classes=["pmctl-field", f"pmctl-field-{css}"],
                                            description=f"{label}: {bound.describe()}")
-        self.message = pn.pane.HTML("", margin=(0, 10), visible=False)
+        self.message = pn.pane.HTML("", margin=(0, 10))     # in the page while it says something
         self.slider.param.watch(self._slid, "value")
         self.input.param.watch(self._typed, "value")
         self.layout = pn.Column(pn.Row(self.slider, self.input, sizing_mode="stretch_width"),
-                                self.message, sizing_mode="stretch_width", margin=0)
+                                sizing_mode="stretch_width", margin=0)
 
     @property
     def disabled(self):
@@ -141,12 +141,14 @@ class SliderField:
         self.refused = text
         self.message.object = (f"<small class='pmctl-refused' data-key='{html.escape(self.key)}'"
                                f" role='alert' style='color:#842029'>{html.escape(text)}</small>")
-        self.message.visible = True
+        if self.message not in self.layout.objects:
+            self.layout.append(self.message)
         self._set(self.input, self.value)
 
     def _accept(self, value, move_slider):
         self.value, self.refused = value, ""
-        self.message.object, self.message.visible = "", False
+        if self.message in self.layout.objects:
+            self.layout.remove(self.message)
         if move_slider and self.log and value <= 0:
             pass                     # 0 has no place on a log scale: the slider stays
         elif move_slider:

@@ -15,6 +15,7 @@ refusals carry the class ``pmctl-refused``.
 from __future__ import annotations
 
 import asyncio
+import copy
 import html
 import math
 from functools import partial
@@ -30,7 +31,7 @@ from .export import python_snippet
 from .failures import describe_settings
 from .fields import SliderField, scaled_bound
 from .plots import TunerPlots
-from .runs import METRIC_DISPLAY, Runner, format_metric
+from .runs import METRIC_DISPLAY, Runner, first_run, format_metric
 from .settings import FRICTION_MODELS, SAME_AS_PLANT, TunerSettings, coefficients, gain_sliders
 
 __all__ = ["TunerPage"]
@@ -132,7 +133,18 @@ class TunerPage:
         if self._doc is not None and self._doc.session_context is not None:
             pn.state.on_session_destroyed(lambda context: self.runner.close())
         self._update_export()
-        pn.state.onload(self.request)
+        if self._doc is not None and self._doc.session_context is not None:
+            self._first_answer()     # in the document the browser first receives
+        else:
+            pn.state.onload(self.request)
+
+    def _first_answer(self):
+        """Show the run of the initial settings at once (cached across sessions)."""
+        self.settings = self.read_settings()
+        number = self.runner.take()
+        run = copy.copy(first_run(self.settings.to_json()))
+        run.number = number
+        self.show(run)
 
     # --- controls ------------------------------------------------------------------
     def _make_controls(self):
@@ -197,10 +209,21 @@ class TunerPage:
             card(self.w["plant"], f["mass"], self.w["friction"], f["coulomb"], f["viscous"],
                  title="Plant and friction"),
             card(f["offset"], f["amplitude"], f["T"], title="Reference (eq. 54) and run"),
-            card(f["valve_tau"], self.w["drive"], self.drive_box, self.w["Ts"],
-                 f["sensor_resolution"], f["sensor_noise"], title="Realistic rig",
-                 collapsed=True),
-            width=360)
+            self._rig_card(card, f), width=360)
+
+    def _rig_card(self, card, f):
+        """The rig's card; its controls reach the browser once it is opened (or needed)."""
+        objects = [f["valve_tau"], self.w["drive"], self.drive_box, self.w["Ts"],
+                   f["sensor_resolution"], f["sensor_noise"]]
+        s = self.settings
+        needed = s.valve_tau > 0 or s.drive or s.sampled
+        rig = card(*(objects if needed else []), title="Realistic rig", collapsed=not needed)
+
+        def opened(event):
+            if not event.new and not rig.objects:
+                rig.objects = objects
+        rig.param.watch(opened, "collapsed")
+        return rig
 
     def _make_gain_sliders(self, keep, run=False):
         s = self.settings

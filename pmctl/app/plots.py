@@ -108,10 +108,11 @@ class TunerPlots:
         for renderer in self.base_renderers:
             renderer.visible = self.drawn[renderer] = False
         self._list_drawn()
-        panes = [pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.figures]
+        self.panes = [pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.figures]
         self.u_figure = u
-        u.visible = False          # only a drive has a spool (the pane follows its figure)
-        self.layout = pn.Column(*panes, sizing_mode="stretch_width")
+        u.visible = False          # only a drive has a spool: its pane joins the page then
+        self.layout = pn.Column(*(pane for pane in self.panes if pane.object is not u),
+                                sizing_mode="stretch_width")
 
     def _draw(self, renderer, drawn):
         self.drawn[renderer] = renderer.visible = bool(drawn)
@@ -129,13 +130,20 @@ class TunerPlots:
         self.source.data = data
         self._draw(self.p_cmd, "P_cmd" in labels)
         self._draw(self.d_hat, "d_hat" in labels)
-        self.u_figure.visible = "u" in labels
+        self._spool("u" in labels)
         self.p_figure.title.text = PRESSURE_TITLES[run.settings.drive]
         for span, value in zip(self.limits, run.pressure_limits, strict=True):
             span.location = value / 1e3
         self.band.bottom, self.band.top = (b / 1e3 for b in run.band)
         self._pressure_range(data)
         self._list_drawn()
+
+    def _spool(self, shown):
+        """Show the spool's figure for a drive; out of the page (not sent) otherwise."""
+        pane = self.panes[3]
+        self.u_figure.visible = shown
+        if shown and pane not in self.layout.objects:
+            self.layout.insert(3, pane)
 
     def _pressure_range(self, data):
         """The pressure axis over the limits, the band and the run's pressures, 5 % more."""

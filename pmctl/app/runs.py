@@ -18,6 +18,7 @@ import time
 import traceback
 import warnings
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -41,8 +42,8 @@ from .failures import explain
 from .settings import STATIC_RATIO, coefficients, valve_conductance
 
 __all__ = ["DRIVE_NOMINAL_X", "METRIC_DISPLAY", "SAMPLED_TOLERANCES", "Runner", "TunerRun",
-           "build_loop", "drive_block", "drive_values", "format_metric", "run_settings",
-           "sampled_response"]
+           "build_loop", "drive_block", "drive_values", "first_run", "format_metric",
+           "run_settings", "sampled_response"]
 
 #: Contraction [m] at which the drive's pressure controller takes the chamber's volume as
 #: its nominal one: 25 mm, as :func:`pmctl.pressure_controller`'s default.
@@ -314,6 +315,28 @@ def sampled_response(settings, loop, params, T=None):
                             sensor=sensor, params=params, **inner, **SAMPLED_TOLERANCES)
 
 
+@lru_cache(maxsize=8)
+def first_run(text):
+    """The run of settings written as JSON (:meth:`~pmctl.app.TunerSettings.to_json`), kept.
+
+    A served page shows the run of its initial settings in the document it first sends;
+    every session on the same settings shares this one (treat it as read-only).
+
+    Parameters
+    ----------
+    text : str
+        The settings' JSON.
+
+    Returns
+    -------
+    TunerRun
+        :func:`run_settings` of them.
+    """
+    from .settings import TunerSettings  # noqa: PLC0415
+
+    return run_settings(TunerSettings.from_json(text))
+
+
 def _spool_warnings(resp):
     """A sampled run's warning on its drive's saturated spool (simulate's own has the rest)."""
     if "u" not in (resp.output_labels or []) or resp.time.size < 2:
@@ -382,6 +405,13 @@ class Runner:
         self.done = 0
         self._thread = threading.Thread(target=self._work, name="pmctl-tuner", daemon=True)
         self._thread.start()
+
+    def take(self):
+        """A request number for a run made outside the runner, counted as answered (int)."""
+        with self._cond:
+            self.latest += 1
+            self.done = self.latest
+            return self.latest
 
     def request(self, settings):
         """Ask for a run of ``settings`` (copied now); return the request's number (int)."""

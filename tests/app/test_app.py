@@ -1,6 +1,7 @@
 """The tuner's logic without a browser: settings, sliders, runs, the runner, the export."""
 
 import contextlib
+import errno
 import io
 import json
 import math
@@ -565,7 +566,9 @@ def test_cli_reports_a_port_in_use():
         result = subprocess.run([sys.executable, "-m", "pmctl", "app", "--port", str(port)],
                                 capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 2
-    assert result.stderr.startswith("pmctl: error: ")
+    assert result.stderr.startswith(f"pmctl: error: [Errno {errno.EADDRINUSE}] port {port} on "
+                                    "localhost is already in use")
+    assert f"--port {port + 1}" in result.stderr         # a way out
     assert result.stderr.count("\n") == 1
     assert "the tuner is at" not in result.stdout
 

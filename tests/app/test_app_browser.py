@@ -455,3 +455,28 @@ def test_legends_list_the_lines_drawn_outside_the_traces_and_the_limits_show(pag
     assert _legend(page, "d") == ["baseline d_hat", "d"]
     assert page.locator("#pmctl-shown").inner_text().startswith(
         f"the plots show run {_status(page)[1]}: pid (kp ")
+
+
+
+def test_the_first_answer_comes_with_the_page_within_3_s(server, browser):
+    """From the page request to the first run's metrics on screen, in fresh sessions."""
+    expected = _mm(pmctl.metrics(pmctl.simulate(paper_loop("pbcndo", "C2")))["rms_error"])
+    times = []
+    for _ in range(3):
+        context = browser.new_context(viewport={"width": 1400, "height": 1050})
+        tab = context.new_page()
+        start = time.monotonic()
+        tab.goto(server)
+        status = tab.locator("#pmctl-status")
+        status.wait_for(timeout=60000)
+        first_state = status.get_attribute("data-state")
+        tab.locator("#pmctl-metrics tr[data-key='rms_error'] td.current").filter(
+            has_text=expected).wait_for(timeout=60000)
+        times.append(time.monotonic() - start)
+        context.close()
+        assert first_state == "done"          # the answer is in the first document sent
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    (ARTIFACTS / "tuner-first-answer.txt").write_text(
+        " ".join(f"{t:.2f}" for t in times) + " s\n")
+    # the best of three: the others' jobs on the 2 shared cores only slow it down
+    assert min(times) < 3.0, times
