@@ -82,11 +82,11 @@ class Replay:
 
 
 #: A Runge-Kutta step over which the velocity rule's blend weight moves by more than this is
-#: redone in :data:`BLEND_PARTS` equal parts (the blend is smooth, but turns within a fraction
-#: of a millisecond when the mass reverses fast).
+#: redone in equal parts, as many as make each part's move about this (the blend is smooth,
+#: but turns within a fraction of a millisecond when the mass reverses fast).
 BLEND_LIMIT = 0.02
 
-#: Parts of a step redone across the damping blend: its error falls by 8^4.
+#: Most parts a step is redone in across the damping blend: its error falls by up to 8^4.
 BLEND_PARTS = 8
 
 
@@ -96,14 +96,16 @@ def _refined(X, X_old, blend, tk, hk, pa, pb, cross, rk4_members):
     Members whose step was split at P* are left as they are (both are rare).
     """
     w_old, w_new = np.tanh(X_old[1] / blend), np.tanh(X[1] / blend)
-    which = np.flatnonzero((0.5 * np.abs(w_new - w_old) > BLEND_LIMIT) & ~cross)
+    moved = 0.5 * np.abs(w_new - w_old) / BLEND_LIMIT
+    which = np.flatnonzero((moved > 1.0) & ~cross)
     if which.size == 0:
         return X
+    parts = min(BLEND_PARTS, math.ceil(float(moved[which].max())) + 1)
     Y = X_old[:, which]
-    h = hk[which] / BLEND_PARTS
-    for j in range(BLEND_PARTS):
-        a = pa[which] + (pb[which] - pa[which]) * (j / BLEND_PARTS)
-        b = pa[which] + (pb[which] - pa[which]) * ((j + 1) / BLEND_PARTS)
+    h = hk[which] / parts
+    for j in range(parts):
+        a = pa[which] + (pb[which] - pa[which]) * (j / parts)
+        b = pa[which] + (pb[which] - pa[which]) * ((j + 1) / parts)
         Y = rk4_members(which, Y, tk[which] + j * h, h, a, 0.5 * (a + b), b)
     X = X.copy()
     X[:, which] = Y

@@ -116,7 +116,13 @@ def test_damping_only_fit_carries_the_static_uncertainty():
     # the static fit has no damping, so B1i and B1d are held at 0 where Table 1 has them:
     # the model cannot fit the record to its noise (3.7 times it), and says so
     with pytest.warns(FitWarning, match="does not fit"):
-        tight, wide = (fit_dynamic(record, static=s, **kw) for s in (exact, loose))
+        tight = fit_dynamic(record, static=exact, **kw)
+    # held on coefficients 1e5 times as uncertain, the damping offsets move with them: the fit
+    # says they are hardly seen, or not separately
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        wide = fit_dynamic(record, static=loose, **kw)
+    assert any(issubclass(w.category, IdentifiabilityWarning) for w in caught)
     assert not tight.ok
     assert tight.coeffs["B0i"] == wide.coeffs["B0i"]           # same fit, other intervals
     for key in ("B0i", "B0d"):
