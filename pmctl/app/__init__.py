@@ -7,8 +7,11 @@ mass, the friction model and level, the reference and the rig (valve lag or a
 pneumatic drive, sample period, position sensor); move the sliders of the controller's
 design gains and watch x against x_ref, the error, the pressure (and a drive's spool
 command) and the disturbance estimate follow, with the metrics of :func:`pmctl.metrics`.
-Pin a run as a baseline to compare against; export the settings as a Python script that
-rebuilds the loop, or as JSON.
+Every slider has a number field beside it that refuses a value outside the block's bound;
+the controller's model (coefficient set, mass) can differ from the plant. A failed run says
+why and what to change (:mod:`pmctl.app.failures`). Pin a run as a baseline to compare
+against; export the controller as C code or an FMU (:mod:`pmctl.app.deploy`, through
+:mod:`pmctl.codegen`), the settings as a Python script that rebuilds the loop, or as JSON.
 
 The page's logic is plain Python, usable and tested without a browser:
 :class:`TunerSettings` (every choice), :func:`gain_sliders` (a controller's gains with
