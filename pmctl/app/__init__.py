@@ -79,8 +79,8 @@ def tuner(settings=None, *, coeffs=None):
     return make_page(settings, coeffs=coeffs)
 
 
-def make_page(settings=None, *, coeffs=None):
-    """A new :class:`TunerPage` (one per browser session)."""
+def make_page(settings=None, *, coeffs=None, attach=True):
+    """A new :class:`TunerPage` (one per browser session); ``attach`` as TunerPage takes it."""
     from .page import TunerPage  # noqa: PLC0415 - needs Panel
 
     settings = TunerSettings() if settings is None else settings
@@ -89,4 +89,4 @@ def make_page(settings=None, *, coeffs=None):
         settings.plant = settings.model = str(coeffs)
         if coeffs not in TABLE1:
             files.append(str(coeffs))
-    return TunerPage(settings, coefficient_files=files)
+    return TunerPage(settings, coefficient_files=files, attach=attach)

@@ -7,7 +7,7 @@ import errno
 from .._cli import fail
 from ..model.files import coefficients_argument
 
-__all__ = ["register", "serve"]
+__all__ = ["register", "serve", "warm_up"]
 
 
 def register(commands):
@@ -49,7 +49,8 @@ def serve(port=5006, *, address="localhost", coeffs=None):
     bokeh.server.server.Server
         Listening already; ``server.start()`` and ``server.io_loop.start()`` run it.
         Each session's page shows its first run in the document it first sends; that
-        run and the page's imports are done here once (:func:`warm_up`).
+        run and the page's imports are done here once (:func:`warm_up`), and the next
+        session's page is made ahead, once the browser has drawn the current one.
 
     Raises
     ------
@@ -66,8 +67,20 @@ def serve(port=5006, *, address="localhost", coeffs=None):
     if not (isinstance(port, int) and 1 <= port <= 65535):
         raise ValueError(f"port must be an integer from 1 to 65535, got {port!r}")
     origins = sorted({f"{host}:{port}" for host in ("localhost", "127.0.0.1", address)})
+    spare = []          # a page made ahead, for the next session
+
+    def session():
+        page = spare.pop() if spare else make_page(coeffs=coeffs, attach=False)
+        page.attach()
+        pn.state.onload(refill)      # once the browser shows this page: the next one
+        return page.layout
+
+    def refill():
+        if not spare:
+            spare.append(make_page(coeffs=coeffs, attach=False))
+
     try:
-        server = pn.serve({"/": lambda: make_page(coeffs=coeffs).layout}, port=port,
+        server = pn.serve({"/": session}, port=port,
                           address=address, websocket_origin=origins, show=False, start=False,
                           title="pmctl tuner", threaded=False, verbose=False)
     except OSError as exc:
@@ -77,6 +90,7 @@ def serve(port=5006, *, address="localhost", coeffs=None):
                       f"pmctl app or server?): stop it, or choose a free port with --port, "
                       f"e.g. --port {port + 1 if port < 65535 else 5006}") from None
     warm_up(coeffs)
+    refill()
     return server
 
 
@@ -93,7 +107,7 @@ def warm_up(coeffs=None):
 
     page = make_page(coeffs=coeffs)
     page.runner.close()
-    first_run(page.read_settings().to_json())
+    first_run(page.read_settings())
 
 
 def _run(args):

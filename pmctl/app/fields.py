@@ -103,8 +103,7 @@ class SliderField:
                                              step=(hi - lo) / steps, value=position,
                                              sizing_mode="stretch_width", **extra)
         self.input = pn.widgets.FloatInput(value=self.value, width=100, margin=(18, 5, 0, 0),
-                                           css_classes=["pmctl-field", f"pmctl-field-{css}"],
-                                           description=f"{label}: {bound.describe()}")
+                                           css_classes=["pmctl-field", f"pmctl-field-{css}"])
         self.message = pn.pane.HTML("", margin=(0, 10))     # in the page while it says something
         self.slider.param.watch(self._slid, "value")
         self.input.param.watch(self._typed, "value")

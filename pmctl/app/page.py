@@ -98,6 +98,8 @@ class TunerPage:
         Coefficient files offered besides C, C1 and C2.
     debounce : float, default 0.1
         Pause in slider moves after which a run starts [s].
+    attach : bool, default True
+        Bind the page to the current document now (see :meth:`attach`).
 
     Notes
     -----
@@ -114,26 +116,36 @@ class TunerPage:
     def _repr_mimebundle_(self, include=None, exclude=None):
         return self.layout._repr_mimebundle_(include, exclude)
 
-    def __init__(self, settings=None, *, coefficient_files=(), debounce=0.1):
+    def __init__(self, settings=None, *, coefficient_files=(), debounce=0.1, attach=True):
         self.settings = TunerSettings() if settings is None else settings
         self.coefficient_files = [str(p) for p in coefficient_files]
         self.baseline = None
         self.last_good = None
-        self._doc = pn.state.curdoc
-        try:
-            self._loop = asyncio.get_running_loop()
-        except RuntimeError:
-            self._loop = None
+        self._doc = self._loop = None
         self._gain_widgets = {}
         self._make_controls()
         self.plots = TunerPlots()
         self._make_outputs()
         self.layout = pn.Row(self.sidebar, self.main, sizing_mode="stretch_width")
         self.runner = Runner(self._from_worker, debounce=debounce)
+        self._update_export()
+        if attach:
+            self.attach()
+
+    def attach(self):
+        """Bind the page to the document being built: a server session's or a notebook's.
+
+        A page made with ``attach=False`` (ahead of a session, as ``pmctl app`` keeps one
+        spare) is bound here, in the session that shows it. In a server session the run
+        of the initial settings is shown at once; elsewhere it starts when the page loads.
+        """
+        self._doc = pn.state.curdoc
+        try:
+            self._loop = asyncio.get_running_loop()
+        except RuntimeError:
+            self._loop = None
         if self._doc is not None and self._doc.session_context is not None:
             pn.state.on_session_destroyed(lambda context: self.runner.close())
-        self._update_export()
-        if self._doc is not None and self._doc.session_context is not None:
             self._first_answer()     # in the document the browser first receives
         else:
             pn.state.onload(self.request)
@@ -142,7 +154,7 @@ class TunerPage:
         """Show the run of the initial settings at once (cached across sessions)."""
         self.settings = self.read_settings()
         number = self.runner.take()
-        run = copy.copy(first_run(self.settings.to_json()))
+        run = copy.copy(first_run(self.settings))
         run.number = number
         self.show(run)
 

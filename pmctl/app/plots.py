@@ -105,6 +105,8 @@ class TunerPlots:
             fig.add_layout(legend, "above")    # over the traces' area, never on the traces
             self._items[legend] = list(inside.items)
         self.drawn = {r: True for fig in self.figures for r in fig.renderers}
+        for renderer in self.drawn:     # nothing selects or mutes a line: one glyph each
+            renderer.nonselection_glyph = renderer.muted_glyph = None
         for renderer in self.base_renderers:
             renderer.visible = self.drawn[renderer] = False
         self._list_drawn()

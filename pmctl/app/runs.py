@@ -19,6 +19,7 @@ import traceback
 import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -315,23 +316,29 @@ def sampled_response(settings, loop, params, T=None):
                             sensor=sensor, params=params, **inner, **SAMPLED_TOLERANCES)
 
 
-@lru_cache(maxsize=8)
-def first_run(text):
-    """The run of settings written as JSON (:meth:`~pmctl.app.TunerSettings.to_json`), kept.
+def first_run(settings):
+    """The run of ``settings``, kept for the next page that starts with the same settings.
 
     A served page shows the run of its initial settings in the document it first sends;
-    every session on the same settings shares this one (treat it as read-only).
+    every session on the same settings (and unchanged coefficient files) shares this one.
 
     Parameters
     ----------
-    text : str
-        The settings' JSON.
+    settings : ~pmctl.app.TunerSettings
+        The settings.
 
     Returns
     -------
     TunerRun
-        :func:`run_settings` of them.
+        :func:`run_settings` of them; treat it as read-only.
     """
+    stamp = tuple(Path(name).stat().st_mtime_ns if Path(name).is_file() else None
+                  for name in (settings.plant, settings.model))
+    return _first_run(settings.to_json(), stamp)
+
+
+@lru_cache(maxsize=8)
+def _first_run(text, stamp):
     from .settings import TunerSettings  # noqa: PLC0415
 
     return run_settings(TunerSettings.from_json(text))

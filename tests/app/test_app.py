@@ -5,6 +5,7 @@ import errno
 import io
 import json
 import math
+import os
 import re
 import socket
 import subprocess
@@ -772,3 +773,43 @@ def test_the_pressure_legend_lists_P_cmd_only_behind_a_valve():
     assert _settled(page)
     assert labels(page) == ["P (at the muscle)"]
     page.runner.close()
+
+
+def test_the_export_bar_refuses_an_unstable_Ts_with_a_way_out():
+    pytest.importorskip("panel")
+    from pmctl.app.downloads import ExportBar  # noqa: PLC0415
+
+    settings = TunerSettings()
+    bar = ExportBar(lambda: settings)
+    bar.enable(settings)                                     # continuous: nothing to sample
+    assert bar.c_button.disabled
+    assert bar.fmu_button.disabled
+    assert "choose Ts &gt; 0" in bar.message.object
+    settings = TunerSettings(T=2.0, **DIVERGING)
+    bar.enable(settings)
+    assert not bar.c_button.disabled
+    assert bar.message.object == ""
+    with pytest.raises(ValueError, match=r"Ts = 0\.02 s is unstable"):
+        bar._code("c_code")
+    assert "data-kind='refused'" in bar.message.object
+    assert "Way out: choose a sample period Ts at or below the largest stable one" in \
+        bar.message.object
+    settings.gains = {"ndo.c2": 600.0}
+    settings.mass, settings.Ts = 3.0, 0.001
+    assert bar._code("c_code").read()[:2] == b"PK"           # a zip
+    assert "pmctl_ctrl_c.zip" in bar.message.object
+    assert "Ts = 1 ms" in bar.message.object
+
+
+def test_the_first_run_is_kept_while_the_coefficient_file_is_unchanged(muscle_file):
+    from pmctl.app.runs import first_run  # noqa: PLC0415
+
+    settings = TunerSettings(plant=muscle_file, T=0.5)
+    run = first_run(settings)
+    assert first_run(TunerSettings(plant=muscle_file, T=0.5)) is run
+    pmctl.save_coefficients("C2", muscle_file)                  # a new file, a new run
+    os.utime(muscle_file, ns=(time.time_ns(), time.time_ns() + 10**9))
+    again = first_run(settings)
+    assert again is not run
+    assert again.metrics == run_settings(settings).metrics
+    assert again.metrics != run.metrics
