@@ -1,7 +1,10 @@
 """Replaying measured pressure into the muscle model: many parameter sets at once.
 
-The dynamic fit simulates pmctl's own :func:`~pmctl.muscle_plant` block driven
-by a record's pressure, for the current coefficients and for each of their
+The dynamic fit simulates the equation of pmctl's :func:`~pmctl.muscle_plant`
+block (eq. 12 with d = 0, its force from :mod:`pmctl.model.laws`: the pressure
+terms once per step, :func:`~pmctl.model.laws.pressure_terms`, and the motion's
+part at each stage, :func:`~pmctl.model.laws.net_force_of_terms`) driven by a
+record's pressure, for the current coefficients and for each of their
 perturbations (the columns of a finite-difference Jacobian), and for several
 records. All of them are *members* of one stacked state, integrated together
 by the classical fourth-order Runge-Kutta method on each record's own sample
@@ -12,8 +15,7 @@ its kinks fall on step boundaries; or, for uniform samples much closer than
 step, the stages at actual samples and the samples in between from the cubic
 Hermite interpolant through the step's ends. A step in which the pressure
 crosses the spring law's breakpoint P* is split at the crossing, where the law
-has a kink. The block function is
-called on arrays of members, as in :mod:`pmctl.sim.batch`.
+has a kink. Every function works on arrays of members, as in :mod:`pmctl.sim.batch`.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..blocks.plant import muscle_plant
 from ..model.coefficients import spring_breakpoint
+from ..model.laws import inflation_weight, net_force_of_terms, pressure_terms
 
 __all__ = ["Replay", "replay"]
 
@@ -140,49 +142,70 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
     Replay
         Contraction of each member at its record's sample times.
     """
-    plant = muscle_plant(damping=damping)
-    f = plant.updfcn
+    p = {key.split(".", 1)[1]: value for key, value in params.items()
+         if key.startswith("plant.")}
     m = np.asarray(record_of_member)
     n_members = m.size
-    by_rate = damping == "pressure_rate"
     lengths = [r["t"].size for r in records]
     stride, n_sub = _stepping(records, max_step)
     plan = [_steps(r["t"], r["P"], stride, n_sub) for r in records]
-    n_steps = max(p["h"].size for p in plan)
+    n_steps = max(q["h"].size for q in plan)
     # per step and record, padded with zero-length steps: start, length, stage pressures
     grid = {key: np.zeros((n_steps, len(records))) for key in ("t", "h", "pa", "pm", "pb")}
-    for i, p in enumerate(plan):
-        k = p["h"].size
+    for i, q in enumerate(plan):
+        k = q["h"].size
         for key, values in grid.items():
-            values[:k, i] = p[key]
+            values[:k, i] = q[key]
         for key in ("pa", "pm", "pb"):
             grid[key][k:, i] = records[i]["P"][-1]
     X = np.array([np.asarray(x0, float), np.asarray(v0, float)])
     out = np.zeros((max(lengths), n_members))
     out[0] = X[0]
-    p_star = np.broadcast_to(spring_breakpoint(
-        {k: params[f"plant.{k}"] for k in ("Km0", "Km1", "Kn0", "Kn1")}), (n_members,))
+    p_star = np.broadcast_to(spring_breakpoint(p), (n_members,))
 
-    def rk4(X, ts, hs, pa, pm, pb, params=params):
+    def rk4(X, hs, pa, pm, pb, p=p, terms=None):
+        """One classical Runge-Kutta step of the plant (eq. 12, d = 0) for the members of p.
+
+        ``terms``: the pressure terms at the three stages, when computed already.
+        """
+        ta, tm, tb = terms if terms is not None else (pressure_terms(q, p) for q in (pa, pm, pb))
         rate = (pb - pa) / np.where(hs > 0.0, hs, 1.0)
-        zero = np.zeros(X.shape[1])
+        weight = p["M"] * p["g"]
 
-        def inputs(P):
-            return np.array([P, zero, rate]) if by_rate else np.array([P, zero])
-        k1 = f(ts, X, inputs(pa), params)
-        k2 = f(ts + 0.5 * hs, X + 0.5 * hs * k1, inputs(pm), params)
-        k3 = f(ts + 0.5 * hs, X + 0.5 * hs * k2, inputs(pm), params)
-        k4 = f(ts + hs, X + hs * k3, inputs(pb), params)
+        def f(X, terms):
+            x, v = X
+            w = inflation_weight(v, damping, p["v_blend"], p_rate=rate,
+                                 p_rate_blend=p.get("p_rate_blend", 1e4))
+            return np.array([v, (net_force_of_terms(terms, x, v, w) - weight) / p["M"]])
+        k1 = f(X, ta)
+        k2 = f(X + 0.5 * hs * k1, tm)
+        k3 = f(X + 0.5 * hs * k2, tm)
+        k4 = f(X + hs * k3, tb)
         return X + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     def rk4_members(which, X, ts, hs, pa, pm, pb):
         """:func:`rk4` for the members ``which`` only (their parameters picked out)."""
-        picked = {k: (v[which] if np.ndim(v) else v) for k, v in params.items()}
-        return rk4(X, ts, hs, pa, pm, pb, params=picked)
+        picked = {k: (v[which] if np.ndim(v) else v) for k, v in p.items()}
+        return rk4(X, hs, pa, pm, pb, p=picked)
+
+    # the pressure terms at every step's stages, in blocks of steps: computed once per step
+    # and member, not at each of the four Runge-Kutta stages
+    block = max(1, 2_000_000 // max(n_members, 1))
+    stage_terms = {}
+
+    def terms_at(k):
+        first = k - k % block
+        if first not in stage_terms:
+            stage_terms.clear()
+            rows = slice(first, min(first + block, n_steps))
+            stage_terms[first] = [pressure_terms(grid[key][rows][:, m], p)
+                                  for key in ("pa", "pm", "pb")]
+        i = k - first
+        return tuple(tuple(term[i] for term in stage) for stage in stage_terms[first])
 
     # the velocity rule's blend w = (1 + tanh(v / v_blend)) / 2 turns within a fraction of a
     # millisecond when the mass reverses fast: a step over which w moves is redone in parts
-    blend = (np.broadcast_to(np.asarray(params["plant.v_blend"], float), (n_members,))
+    blend = (np.broadcast_to(np.asarray(p["v_blend"], float), (n_members,))
              if damping == "velocity" and stride == 1 else None)
 
     last = 0
@@ -196,10 +219,10 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
         if cross.any():
             frac = np.where(cross, (p_star - pa) / np.where(cross, pb - pa, 1.0), 1.0)
             p_cut = pa + frac * (pb - pa)
-            X = rk4(X, tk, frac * hk, pa, 0.5 * (pa + p_cut), p_cut)
-            X = rk4(X, tk + frac * hk, (1.0 - frac) * hk, p_cut, 0.5 * (p_cut + pb), pb)
+            X = rk4(X, frac * hk, pa, 0.5 * (pa + p_cut), p_cut)
+            X = rk4(X, (1.0 - frac) * hk, p_cut, 0.5 * (p_cut + pb), pb)
         else:
-            X = rk4(X, tk, hk, pa, pm, pb)
+            X = rk4(X, hk, pa, pm, pb, terms=terms_at(k))
         if blend is not None:
             X = _refined(X, X_old, blend, tk, hk, pa, pb, cross, rk4_members)
         if stride == 1:

@@ -32,8 +32,11 @@ from .files import (
 from .laws import (
     DAMPING_RULES,
     damping_coefficients,
+    inflation_weight,
+    net_force_of_terms,
     net_muscle_force,
     pressure_for_net_force,
+    pressure_terms,
     spring_coefficients,
 )
 from .pneumatics import (
@@ -72,10 +75,13 @@ __all__ = [
     "coefficients_argument",
     "damping_coefficients",
     "file_sha256",
+    "inflation_weight",
     "iso6358_mass_flow",
     "load_coefficients",
+    "net_force_of_terms",
     "net_muscle_force",
     "pressure_for_net_force",
+    "pressure_terms",
     "resolve_coefficients",
     "rest_braid_angle",
     "save_coefficients",

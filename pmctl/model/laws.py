@@ -41,8 +41,11 @@ from .coefficients import spring_breakpoint
 __all__ = [
     "DAMPING_RULES",
     "damping_coefficients",
+    "inflation_weight",
+    "net_force_of_terms",
     "net_muscle_force",
     "pressure_for_net_force",
+    "pressure_terms",
     "spring_coefficients",
 ]
 
@@ -94,18 +97,87 @@ def damping_coefficients(v, coeffs, rule="velocity", v_blend=1e-3, *, p_rate=0.0
     B0, B1 : float or array
         Blended coefficients of eq. 14-15.
     """
-    if rule == "velocity":
-        w = 0.5 * (1.0 + tanh(v / v_blend))
-    elif rule == "pressure_rate":
-        w = 0.5 * (1.0 + tanh(p_rate / p_rate_blend))
-    elif rule == "inflation":
-        w = 1.0
-    elif rule == "deflation":
-        w = 0.0
-    else:
-        raise ValueError(f"damping rule must be one of {DAMPING_RULES}, got {rule!r}")
+    w = inflation_weight(v, rule, v_blend, p_rate=p_rate, p_rate_blend=p_rate_blend)
     return (w * coeffs["B0i"] + (1.0 - w) * coeffs["B0d"],
             w * coeffs["B1i"] + (1.0 - w) * coeffs["B1d"])
+
+
+def inflation_weight(v, rule="velocity", v_blend=1e-3, *, p_rate=0.0, p_rate_blend=1e4):
+    """Weight w of the inflation damping law (1 inflating, 0 deflating) under ``rule``.
+
+    Parameters
+    ----------
+    v : float or array
+        Contraction velocity [m/s], used by ``"velocity"``.
+    rule : {"velocity", "pressure_rate", "inflation", "deflation"}
+        Inflation/deflation rule (see the module notes).
+    v_blend : float
+        Velocity scale of the smooth blend [m/s].
+    p_rate : float or array
+        Pressure rate dP/dt [Pa/s], used by ``"pressure_rate"``.
+    p_rate_blend : float
+        Pressure-rate scale of the blend [Pa/s].
+
+    Returns
+    -------
+    float or array
+        (1 + tanh(v / v_blend)) / 2, (1 + tanh(P' / p_rate_blend)) / 2, 1 or 0.
+    """
+    if rule == "velocity":
+        return 0.5 * (1.0 + tanh(v / v_blend))
+    if rule == "pressure_rate":
+        return 0.5 * (1.0 + tanh(p_rate / p_rate_blend))
+    if rule == "inflation":
+        return 1.0
+    if rule == "deflation":
+        return 0.0
+    raise ValueError(f"damping rule must be one of {DAMPING_RULES}, got {rule!r}")
+
+
+def pressure_terms(P, coeffs):
+    """The parts of the muscle's force that depend on the pressure alone.
+
+    Parameters
+    ----------
+    P : float or array
+        Muscle pressure [Pa].
+    coeffs : mapping
+        Coefficient set (see :mod:`pmctl.model.coefficients`).
+
+    Returns
+    -------
+    tuple of float or array
+        F(P) = F0 + F1 P [N], K(P) [N/m] (eq. 13), the inflation damping
+        B0i + B1i P and the deflation damping B0d + B1d P [N s/m]: with
+        :func:`net_force_of_terms`, the force of :func:`net_muscle_force` for
+        many motions at one pressure (a replay of a record computes them once
+        per step, not once per Runge-Kutta stage).
+    """
+    K0, K1 = spring_coefficients(P, coeffs)
+    return (coeffs["F0"] + coeffs["F1"] * P, K0 + K1 * P,
+            coeffs["B0i"] + coeffs["B1i"] * P, coeffs["B0d"] + coeffs["B1d"] * P)
+
+
+def net_force_of_terms(terms, x, v, w):
+    """Net muscle force [N] from :func:`pressure_terms`: F - (w B_i + (1 - w) B_d) v - K x.
+
+    Parameters
+    ----------
+    terms : tuple
+        ``pressure_terms(P, coeffs)``.
+    x, v : float or array
+        Contraction [m] and contraction velocity [m/s].
+    w : float or array
+        :func:`inflation_weight` at that motion.
+
+    Returns
+    -------
+    float or array
+        The force of :func:`net_muscle_force` (equal up to rounding: the
+        damping is blended after the pressure terms, not before).
+    """
+    F, K, Bi, Bd = terms
+    return F - (w * Bi + (1.0 - w) * Bd) * v - K * x
 
 
 def net_muscle_force(P, x, v, coeffs, *, rule="velocity", v_blend=1e-3, p_rate=0.0,

@@ -5,8 +5,11 @@ from conftest import muscle_force_by_hand
 from pmctl import TABLE1, spring_breakpoint
 from pmctl.model.laws import (
     damping_coefficients,
+    inflation_weight,
+    net_force_of_terms,
     net_muscle_force,
     pressure_for_net_force,
+    pressure_terms,
     spring_coefficients,
 )
 
@@ -113,3 +116,27 @@ def test_blocks_accept_a_one_range_muscle():
     pbc = pbc_controller(ONE_RANGE, M=M, P_max=1e6)
     assert pbc.output(0.0, [], [x, 0.0, x, 0.0, 0.0, 0.0])[0] == pytest.approx(P, rel=1e-12)
     assert ndo(ONE_RANGE, M=M).output(0.0, [7.0], [x, 0.0, x, 0.0, 0.0, P])[0] == 7.0
+
+
+def test_the_force_from_pressure_terms_is_eq12_written_out():
+    # the replay's split of the force (pressure terms once per step, the motion's part at
+    # each stage) against eq. 12-16 term by term, on both spring branches and both damping
+    # laws; the velocity rule's weight is (1 + tanh(v / v_blend)) / 2
+    rng = np.random.default_rng(0)
+    P = rng.uniform(100e3, 600e3, 400)
+    x, v = rng.uniform(0.0, 0.03, 400), rng.uniform(-0.2, 0.2, 400)
+    assert (P < P_STAR).any()
+    assert (P > P_STAR).any()
+    w = inflation_weight(v, "velocity", 5e-3)
+    np.testing.assert_allclose(w, 0.5 * (1.0 + np.tanh(v / 5e-3)), rtol=1e-15)
+    got = net_force_of_terms(pressure_terms(P, C), x, v, w)
+    expected = [muscle_force_by_hand(*point, C, weight)
+                for *point, weight in zip(P, x, v, w, strict=True)]
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)
+    for rule, weight in (("inflation", 1.0), ("deflation", 0.0)):
+        assert inflation_weight(v, rule) == weight
+        np.testing.assert_allclose(net_force_of_terms(pressure_terms(P, C), x, v, weight),
+                                   net_muscle_force(P, x, v, C, rule=rule), rtol=1e-12,
+                                   atol=1e-9)
+    with pytest.raises(ValueError, match="damping rule must be one of"):
+        inflation_weight(v, "sometimes")
