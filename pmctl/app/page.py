@@ -9,7 +9,9 @@ per metric with ``data-key``, cells ``current`` and ``baseline``), ``pmctl-warni
 (the run's warnings), ``pmctl-snippet`` and ``pmctl-json``; the plots' data sources are
 named ``pmctl-current`` and ``pmctl-baseline``. Every slider has a number field beside it
 (class ``pmctl-field-<key>``, the key's dots as dashes; :mod:`pmctl.app.fields`), whose
-refusals carry the class ``pmctl-refused``.
+refusals carry the class ``pmctl-refused``; ``pmctl-shown`` and
+``pmctl-baseline-settings`` give the settings of the run shown and of the baseline,
+``pmctl-export`` what the export row last did (:mod:`pmctl.app.downloads`).
 """
 
 from __future__ import annotations
