@@ -252,13 +252,17 @@ def _decode(path, raw, encoding):
         return raw.decode("latin-1"), "latin-1"
 
 
-def _split(line, sep):
-    """Cells of one line (quotes honoured, trailing empty cells dropped)."""
+def _split(line, sep, columns=1):
+    """Cells of one line (quotes honoured), trailing empty cells dropped down to ``columns``.
+
+    A trailing separator (``1,2,3,``) gives no column; an empty last cell of a
+    row that has no more than the header's ``columns`` is a missing value, kept.
+    """
     if sep == _WHITESPACE:
         return line.split()
     cells = (line.split(sep) if '"' not in line
              else next(csv.reader([line], delimiter=sep, skipinitialspace=True)))
-    while len(cells) > 1 and not cells[-1].strip():
+    while len(cells) > max(columns, 1) and not cells[-1].strip():
         cells.pop()
     return cells
 
@@ -367,7 +371,7 @@ def _read_file(path, *, sep, decimal, comment, encoding, skiprows):
     header = tuple(cell.strip().strip("\"'").strip().lstrip("\ufeff") for cell in header)
     rows = []
     for i in data_at:
-        cells = _split(lines[i], sep)
+        cells = _split(lines[i], sep, len(header))
         if len(cells) != len(header):
             hint = _preamble_hint(lines, h, skipped) if len(cells) > len(header) else ""
             raise ValueError(f"{source}, line {i + 1}: {len(cells)} values for {len(header)} "
@@ -424,9 +428,10 @@ def _as_floats(table, column, decimal):
                     hint = (" (a decimal comma? pass decimal=',')"
                             if decimal == "." and _COMMA_NUMBER.match(values[i])
                             else f" ({table.sep_note})" if table.sep_note else "")
+                    what = ("empty (a missing value: fill it or leave the row out)"
+                            if not str(values[i]).strip() else f"not a number: {values[i]!r}")
                     raise ValueError(f"{table.source}, line {table.lines[i]}, column "
-                                     f"{column!r}: not a number: {values[i]!r}{hint}"
-                                     ) from None
+                                     f"{column!r}: {what}{hint}") from None
             raise
     try:
         return np.asarray(values, dtype=float).reshape(-1)

@@ -282,8 +282,13 @@ def _command_column(data, name, unit, options, where):
         raise ValueError(f"{where(i)}: spool command column {name!r} must be a finite "
                          f"opening within -1 to 1 (positive fills from the supply, negative "
                          f"vents) after conversion from {unit!r}, got "
-                         f"{table.columns[name][i]!r}{hint}")
+                         f"{_shown(table.columns[name][i])}{hint}")
     return np.clip(values, -1.0, 1.0)
+
+
+def _shown(cell):
+    """A recorded value as written: a file's text quoted, a number as a plain number."""
+    return repr(cell) if isinstance(cell, str) else f"{float(cell):g}"
 
 
 def read_pneumatic_record(data, *, columns=None, units=None, x=None, P_offset=None, sep=None,

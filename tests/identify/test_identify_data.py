@@ -137,6 +137,18 @@ def test_tab_separated_with_decimal_commas_and_an_explicit_separator(tmp_path):
         read_table(path, decimal=".", **KPA_MM)
 
 
+def test_an_empty_cell_is_a_missing_value_named_with_its_line(tmp_path):
+    # lab software writes a missing value as an empty cell, the last one of a row too; a
+    # trailing separator on every line (header included) is no column
+    path = _write(tmp_path / "gap.csv", "t,P,x,\n0.0,100,1.0,\n0.1,120,,\n0.2,140,1.2,\n")
+    with pytest.raises(ValueError, match=r"gap.csv, line 3, column 'x': empty \(a missing "
+                                         r"value: fill it or leave the row out\)"):
+        read_table(path, **KPA_MM)
+    path = _write(tmp_path / "gap_inside.csv", "t,P,x\n0.0,100,1.0\n0.1,,1.1\n0.2,140,1.2\n")
+    with pytest.raises(ValueError, match=r"line 3, column 'P': empty"):
+        read_table(path, **KPA_MM)
+
+
 def test_a_byte_order_mark_is_dropped(tmp_path):
     path = tmp_path / "bom.csv"
     path.write_bytes(codecs.BOM_UTF8 + ("t,P,x\n" + _rows(",")).encode())

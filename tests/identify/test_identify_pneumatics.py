@@ -268,6 +268,11 @@ def test_a_record_names_the_bad_line_of_its_file(tmp_path):
         read_pneumatic_record(path, units={"P": "kPa", "x": "mm"})
     record = read_pneumatic_record(path, units={"P": "kPa", "x": "mm", "u": "%"})
     assert record["u"].tolist() == [0.0, 1.0, 1.0]
+    # a non-finite command in a mapping is named by its row and shown as written
+    with pytest.raises(ValueError, match=r"^mapping, row 1: spool command column 'u' must be a "
+                                         r"finite opening within -1 to 1 .* got nan$"):
+        read_pneumatic_record({"t": [0.0, 0.001, 0.002], "P": [0.0, 2e4, 4e4],
+                               "u": [0.0, np.nan, 1.0]}, x=0.0)
     assert record["x"] == pytest.approx(5e-3)
     _write(path, {"t": [0.0, 0.001, 0.002], "P": [0.0, 20.0, 40.0], "u": [0, 1, 1],
                   "x": [5.0, 5.2, 6.0]})
