@@ -1,3 +1,5 @@
+import warnings
+
 import control as ct
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from pmctl import (
     rest_state,
     signal,
     simulate,
+    simulate_sampled,
 )
 from pmctl.codegen import find_compiler
 
@@ -105,6 +108,20 @@ def test_non_finite_run_is_an_error_not_a_nan_result():
                       inputs=[], outputs=["d"], name="poison")
     with pytest.raises(SimulationError, match=r"non-finite"):
         simulate(closed_loop("pbc", disturbance=poison), T=0.2)
+
+
+def test_a_diverging_sampled_loop_names_the_state_that_ran_away():
+    # the observer's held step z <- z (1 - c2 Ts / M) over one sample: with c2 Ts / M =
+    # 60000 x 0.02 / 0.5 = 2400, far above 2, the observer's state is the one that diverges
+    loop = closed_loop(pbc_controller("C", M=0.5, eta_gain=50.0),
+                       observer=ndo("C", M=0.5, c2=60000.0), plant=muscle_plant("C2", M=0.5),
+                       disturbance=friction(10.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # numpy's overflow on the way out
+        with pytest.raises(SimulationError, match=r"between samples at t = [0-9.]+ s failed: "
+                                                  r"state ndo_z not finite by t = [0-9.]+ s "
+                                                  r"\(the loop diverges"):
+            simulate_sampled(loop, T=3.0, Ts=20e-3, check_stability=False)
 
 
 def test_h1_reaching_zero_is_reported():

@@ -151,6 +151,15 @@ def _check_sampling(sys, Ts, Ts_inner, params, check_stability):
             _check_inner_stability(sys, Ts_inner, params, refuse=check_stability is True)
 
 
+def _not_finite(sys, finite, t1):
+    """The reason of an interval whose end state is not finite: which states ran away."""
+    names = [sys.state_labels[i] for i in np.flatnonzero(~finite)]
+    shown = ", ".join(names[:4]) + (f" and {len(names) - 4} more" if len(names) > 4 else "")
+    return (f"state{'s' if len(names) > 1 else ''} {shown} not finite by t = {t1:.4g} s "
+            "(the loop diverges: a gain too large for the sample period?)" if names
+            else "the integrator gave no reason")
+
+
 def run_sampled(sys, T, Ts, digital, sensor, x0, params, between, *, safety=None,
                 check_stability="warn", Ts_inner=None, digital_inner=None):
     """The sampled loop: ``between(loop, steps)`` gives the engine's integrator of an interval.
@@ -182,9 +191,12 @@ def run_sampled(sys, T, Ts, digital, sensor, x0, params, between, *, safety=None
     plant_x = plant_x_index(loop)
     def integrate(t0, t1, x, held):
         x_next, ok, message = interval(t0, t1, x, held)
-        if not ok or not np.all(np.isfinite(x_next)):
+        finite = (np.isfinite(np.asarray(x_next, dtype=float)) if x_next is not None
+                  else np.zeros(sys.nstates, dtype=bool))
+        if not ok or not finite.all():
             raise SimulationError(f"simulation of {sys.name!r} between samples at "
-                                  f"t = {t0:.4g} s failed: {message}")
+                                  f"t = {t0:.4g} s failed: "
+                                  f"{message or _not_finite(sys, finite, t1)}")
         return np.array(x_next, dtype=float)
 
     for k, t in enumerate(times):
