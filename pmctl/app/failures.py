@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..blocks.stability import sampled_stability
+from .sampled_run import sampled_response
 
 __all__ = ["HELD_GAINS", "Failure", "describe_settings", "diverged", "explain"]
 
@@ -191,8 +192,6 @@ def _largest_stable_Ts(loop, Ts, params):
 
 def _runaway(settings, loop, params, t_fail):
     """The state that grew most over the last ten samples before ``t_fail`` (str or None)."""
-    from .runs import sampled_response  # noqa: PLC0415 - runs imports this module
-
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")

@@ -26,12 +26,43 @@ LOG_FORMAT = ("const v = Number((10 ** tick).toPrecision(3));"
 
 
 def round3(value):
-    """``value`` to 3 significant digits (float), as a log slider's position gives it."""
+    """A value to 3 significant digits, as a log slider's position gives it.
+
+    Parameters
+    ----------
+    value : float
+        The value, in its unit.
+
+    Returns
+    -------
+    float
+        ``value`` rounded to 3 significant digits, in the same unit.
+
+    Examples
+    --------
+    >>> from pmctl.app.fields import round3
+    >>> round3(123456.0)
+    123000.0
+    """
     return float(f"{value:.3g}")
 
 
 def scaled_bound(bound, factor, unit):
-    """``bound`` with its ends multiplied by ``factor`` > 0, in ``unit`` (Bound).
+    """A block's bound with its ends multiplied by ``factor`` > 0, in ``unit``.
+
+    Parameters
+    ----------
+    bound : pmctl.blocks._block.Bound
+        The block's bound, in its SI unit.
+    factor : float
+        Factor from the SI unit to ``unit`` (1e3 for s to ms), > 0.
+    unit : str
+        The unit the page shows.
+
+    Returns
+    -------
+    pmctl.blocks._block.Bound
+        The same bound in ``unit``.
 
     Examples
     --------

@@ -32,7 +32,19 @@ PRESSURE_TITLES = {False: "pressure P (limits dashed, identified band shaded)",
 
 
 def columns(resp):
-    """A response's signals in the plots' units: dict of arrays, NaN for a missing signal."""
+    """A response's signals in the plots' units.
+
+    Parameters
+    ----------
+    resp : control.TimeResponseData
+        A run of the tuner's loop.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``t`` [s] and each of :data:`SIGNALS` scaled by :data:`SCALE` (mm, kPa, N, u as
+        it is); NaN for a signal the loop lacks.
+    """
     data = {"t": resp.time}
     for name in SIGNALS:
         try:

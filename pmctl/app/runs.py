@@ -36,10 +36,10 @@ from ..blocks.reference import reference
 from ..blocks.valve import pressure_valve
 from ..model.pneumatics import chamber_volume
 from ..sim.metrics import metrics
-from ..sim.sampled import position_sensor, simulate_sampled
 from ..sim.signals import signal
 from ..sim.simulate import simulate
 from .failures import explain
+from .sampled_run import SAMPLED_TOLERANCES, sampled_response
 from .settings import STATIC_RATIO, coefficients, valve_conductance
 
 __all__ = ["DRIVE_NOMINAL_X", "METRIC_DISPLAY", "SAMPLED_TOLERANCES", "Runner", "TunerRun",
@@ -49,9 +49,6 @@ __all__ = ["DRIVE_NOMINAL_X", "METRIC_DISPLAY", "SAMPLED_TOLERANCES", "Runner", 
 #: Contraction [m] at which the drive's pressure controller takes the chamber's volume as
 #: its nominal one: 25 mm, as :func:`pmctl.pressure_controller`'s default.
 DRIVE_NOMINAL_X = 0.025
-
-#: Solver tolerances between samples of a sampled run (those of ``pmctl figures --only 12``).
-SAMPLED_TOLERANCES = {"rtol": 1e-8, "atol": 1e-10}
 
 #: How the page shows each entry of :func:`pmctl.metrics`: (label, factor, unit).
 METRIC_DISPLAY = {
@@ -288,32 +285,6 @@ def run_settings(settings):
             run.warnings.append(message)
     run.seconds = time.perf_counter() - start
     return run
-
-
-def sampled_response(settings, loop, params, T=None):
-    """The sampled run of ``loop``: :func:`pmctl.simulate_sampled` as the page calls it.
-
-    Parameters
-    ----------
-    settings : ~pmctl.app.TunerSettings
-        The settings (``Ts``, the sensor, the drive's ``drive_Ts``, ``T``).
-    loop : control.InterconnectedSystem
-        The loop of :func:`build_loop`.
-    params : dict
-        The gains, as run-time parameters.
-    T : float, optional
-        Simulated time [s]; default ``settings.T``.
-
-    Returns
-    -------
-    control.TimeResponseData
-        The response.
-    """
-    sensor = (position_sensor(settings.sensor_resolution, settings.sensor_noise)
-              if settings.has_sensor else None)
-    inner = {"Ts_inner": settings.drive_Ts} if settings.drive_Ts > 0 else {}
-    return simulate_sampled(loop, T=settings.T if T is None else T, Ts=settings.Ts,
-                            sensor=sensor, params=params, **inner, **SAMPLED_TOLERANCES)
 
 
 def first_run(settings):
