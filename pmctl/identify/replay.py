@@ -92,10 +92,12 @@ BLEND_LIMIT = 0.02
 BLEND_PARTS = 8
 
 
-def _refined(X, X_old, blend, tk, hk, pa, pb, cross, rk4_members):
+def _refined(X, X_old, blend, hk, cross, parts_of):
     """``X`` with the members whose damping blend moved over the step redone in parts.
 
-    Members whose step was split at P* are left as they are (both are rare).
+    ``parts_of(which)`` gives the members ``which``'s part step ``step(Y, h, s0, s1)``,
+    from ``Y`` over the part s0-s1 (fractions of the step) of length ``h``. Members whose
+    step was split at P* are left as they are (both are rare).
     """
     w_old, w_new = np.tanh(X_old[1] / blend), np.tanh(X[1] / blend)
     moved = 0.5 * np.abs(w_new - w_old) / BLEND_LIMIT
@@ -103,12 +105,11 @@ def _refined(X, X_old, blend, tk, hk, pa, pb, cross, rk4_members):
     if which.size == 0:
         return X
     parts = min(BLEND_PARTS, math.ceil(float(moved[which].max())) + 1)
+    step = parts_of(which)
     Y = X_old[:, which]
     h = hk[which] / parts
     for j in range(parts):
-        a = pa[which] + (pb[which] - pa[which]) * (j / parts)
-        b = pa[which] + (pb[which] - pa[which]) * ((j + 1) / parts)
-        Y = rk4_members(which, Y, tk[which] + j * h, h, a, 0.5 * (a + b), b)
+        Y = step(Y, h, j / parts, (j + 1) / parts)
     X = X.copy()
     X[:, which] = Y
     return X
@@ -169,7 +170,7 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
         ``terms``: the pressure terms at the three stages, when computed already.
         """
         ta, tm, tb = terms if terms is not None else (pressure_terms(q, p) for q in (pa, pm, pb))
-        rate = (pb - pa) / np.where(hs > 0.0, hs, 1.0)
+        rate = 0.0 if pa is None else (pb - pa) / np.where(hs > 0.0, hs, 1.0)
         weight = p["M"] * p["g"]
 
         def f(X, terms):
@@ -183,10 +184,23 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
         k4 = f(X + hs * k3, tb)
         return X + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    def rk4_members(which, X, ts, hs, pa, pm, pb):
-        """:func:`rk4` for the members ``which`` only (their parameters picked out)."""
-        picked = {k: (v[which] if np.ndim(v) else v) for k, v in p.items()}
-        return rk4(X, hs, pa, pm, pb, p=picked)
+    motion = {k: p[k] for k in ("M", "g", "v_blend")}
+
+    def parts_of(which, ends):
+        """The part steps of the members ``which`` (velocity rule, no P* crossed).
+
+        Within one spring branch the pressure terms are linear in P, and P is linear
+        over the step: the parts' stage terms interpolate the step's end terms ``ends``.
+        """
+        start = np.array(ends[0])[:, which]
+        change = np.array(ends[1])[:, which] - start
+        picked = {k: (v[which] if np.ndim(v) else v) for k, v in motion.items()}
+
+        def step(Y, h, s0, s1):
+            return rk4(Y, h, None, None, None, p=picked,
+                       terms=(start + s0 * change, start + (0.5 * (s0 + s1)) * change,
+                              start + s1 * change))
+        return step
 
     # the pressure terms at every step's stages, in blocks of steps: computed once per step
     # and member, not at each of the four Runge-Kutta stages
@@ -210,7 +224,7 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
 
     last = 0
     for k in range(n_steps):
-        hk, tk = grid["h"][k, m], grid["t"][k, m]
+        hk = grid["h"][k, m]
         pa, pm, pb = grid["pa"][k, m], grid["pm"][k, m], grid["pb"][k, m]
         # the spring law has a kink at P*: a step that crosses it is split there, so that
         # Runge-Kutta keeps its order (the kink costs it two orders otherwise)
@@ -224,7 +238,9 @@ def replay(records, record_of_member, params, x0, v0, *, damping="velocity", max
         else:
             X = rk4(X, hk, pa, pm, pb, terms=terms_at(k))
         if blend is not None:
-            X = _refined(X, X_old, blend, tk, hk, pa, pb, cross, rk4_members)
+            ends = terms_at(k)[::2]                 # at the step's start and end
+            X = _refined(X, X_old, blend, hk, cross,
+                         lambda which, ends=ends: parts_of(which, ends))
         if stride == 1:
             if (k + 1) % n_sub == 0:
                 last += 1
