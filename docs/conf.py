@@ -77,6 +77,11 @@ numpydoc_xref_ignore = {"default", "optional", "of", "and", "or"}
 nitpick_ignore = [
     # what ArgumentParser.add_subparsers returns: private to argparse, not in Python's docs
     ("py:obj", "argparse._SubParsersAction"),
+    # a block's valid range of a parameter (pmctl.blocks._block.Bound): private to the
+    # blocks, met in the tuner's fields through the blocks' declared bounds
+    ("py:obj", "Bound"),
+    ("py:obj", "pmctl.blocks._block.Bound"),
+    ("py:class", "pmctl.blocks._block.Bound"),
 ]
 
 # --- Cross-references into other projects, offline ----------------------------------

@@ -110,6 +110,8 @@ LONGEST_FIRST = (
     "tests/identify/test_identify_pressure_noise.py",
     "tests/identify/test_identify_steps.py",
     "tests/test_notebooks.py::test_notebook_executes[10_identification]",
+    "tests/test_notebooks.py::test_notebook_executes[12_pneumatics]",
+    "tests/codegen/test_codegen_pressure_sil.py",
     "tests/sim/test_sampled_fast.py",
     "tests/sim/test_properties.py",
     "tests/sim/test_reliability.py",
@@ -132,9 +134,16 @@ def _unit(nodeid):
 
 
 def pytest_collection_modifyitems(items):
-    """The longest units first (a stable sort: the others keep their order)."""
+    """The longest units first (a stable sort: the others keep their order).
+
+    A test of a :data:`SPREAD` module is ranked by its own id, else by its module's.
+    """
     rank = {unit: i for i, unit in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(_unit(item.nodeid), len(rank)))
+
+    def key(item):
+        unit = _unit(item.nodeid)
+        return rank.get(unit, rank.get(item.nodeid.split("::", 1)[0], len(rank)))
+    items.sort(key=key)
 
 
 @pytest.hookimpl(optionalhook=True)

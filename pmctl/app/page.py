@@ -101,7 +101,7 @@ class TunerPage:
     debounce : float, default 0.1
         Pause in slider moves after which a run starts [s].
     attach : bool, default True
-        Bind the page to the current document now (see :meth:`attach`).
+        Bind the page to the current document now (see ``attach()``).
 
     Notes
     -----

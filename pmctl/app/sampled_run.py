@@ -22,7 +22,7 @@ def sampled_response(settings, loop, params, T=None):
     settings : ~pmctl.app.TunerSettings
         The settings (``Ts``, the sensor, the drive's ``drive_Ts``, ``T``).
     loop : control.InterconnectedSystem
-        The loop of :func:`build_loop`.
+        The loop of :func:`~pmctl.app.runs.build_loop`.
     params : dict
         The gains, as run-time parameters.
     T : float, optional

@@ -21,7 +21,7 @@ so P* is found by minimising the least-squares residual over P* (a profile
 search: a grid between the lowest and the highest held level, then Brent's
 method), and all six parameters are then polished together by Gauss-Newton.
 One line's standard errors and 95 % intervals (Student t) come from its
-Jacobian; two lines' are profiled over P* (:mod:`pmctl.identify._breakpoint`):
+Jacobian; two lines' are profiled over P* (``pmctl.identify._breakpoint``):
 the residual has a minimum in each gap between held levels, and where two gaps
 fit about as well, as when the two slopes differ by a few standard errors, the
 step from the better one alone would give intervals far too narrow.
