@@ -62,7 +62,7 @@ sys.path.insert(0, str(Path(__file__).parent.parent / "tests"))
 from identify_cases import MUSCLES, NOISY_RTOL, STATIC_KEYS, STATIC_PRESSURES, inside
 from scipy.fft import dct
 
-from pmctl import COEFFICIENT_KEYS
+from pmctl import COEFFICIENT_KEYS, spring_breakpoint
 from pmctl.identify import (
     RIG_NOISE,
     excitation_profile,
@@ -310,8 +310,7 @@ def static_coverage(n_seeds):
     for name, coeffs, spring, _ in MUSCLES:
         if spring != "two-range":
             continue
-        truth = {**coeffs, "P_star": (coeffs["Km0"] - coeffs["Kn0"])
-                 / (coeffs["Kn1"] - coeffs["Km1"])}
+        truth = {**coeffs, "P_star": spring_breakpoint(coeffs)}
         points = taut(synthetic_static(coeffs, STATIC_PRESSURES))
         hits, warned = dict.fromkeys(keys, 0), 0
         for seed in range(1000, 1000 + n_seeds):

@@ -371,22 +371,24 @@ def test_the_controllers_model_apart_from_the_plant(page):
     request = _status(page)[1]
     _type(page, "model_mass", 2)
     assert _settled(page, after=request) == "done"
-    controller, observer = pmctl.controller_blocks("pbcndo", "C", M=2.0)
-    resp = pmctl.simulate(pmctl.closed_loop(controller, observer=observer,
-                                            plant=pmctl.muscle_plant("C2", M=3.0),
-                                            disturbance=pmctl.friction(10.0)))
-    assert _rms_shown(page) == _mm(pmctl.metrics(resp)["rms_error"])
+    assert _rms_shown(page) == _mismatch_rms("C", 2.0)
     settings = TunerSettings.from_json(page.locator("#pmctl-json").inner_text())
     assert (settings.mass, settings.model_mass) == (3.0, 2.0)
 
     request = _status(page)[1]
     _select(page, "controller's model coefficients", "same as plant")
     assert _settled(page, after=request) == "done"
-    controller, observer = pmctl.controller_blocks("pbcndo", "C2", M=2.0)
+    assert _rms_shown(page) == _mismatch_rms("C2", 2.0)
+
+
+def _mismatch_rms(model, model_mass):
+    """RMS [mm, as shown] of PBCNDO designed on ``model`` at ``model_mass`` on C2 at 3 kg,
+    the loop built by hand."""
+    controller, observer = pmctl.controller_blocks("pbcndo", model, M=model_mass)
     resp = pmctl.simulate(pmctl.closed_loop(controller, observer=observer,
                                             plant=pmctl.muscle_plant("C2", M=3.0),
                                             disturbance=pmctl.friction(10.0)))
-    assert _rms_shown(page) == _mm(pmctl.metrics(resp)["rms_error"])
+    return _mm(pmctl.metrics(resp)["rms_error"])
 
 
 def test_c_code_and_fmu_download_above_the_fold(page):

@@ -66,10 +66,6 @@ def _taut_points(coeffs):
     return {k: np.asarray(v)[keep] for k, v in points.items()}
 
 
-def _breakpoint(coeffs):
-    return (coeffs["Km0"] - coeffs["Kn0"]) / (coeffs["Kn1"] - coeffs["Km1"])
-
-
 def test_a_barely_determined_breakpoint_widens_the_spring_intervals_and_says_so():
     # 'half': of its taut points only two held levels (200, 250 kPa) lie below P* = 263.5
     # kPa, and the residual against P* has a minimum in the 250-300 and in the 300-350 kPa
@@ -78,7 +74,7 @@ def test_a_barely_determined_breakpoint_widens_the_spring_intervals_and_says_so(
     # the intervals profiled over P* hold the truth, and the fit says P* is not determined
     _, coeffs, _, _ = MUSCLES[0]
     points = _taut_points(coeffs)
-    truth = {**coeffs, "P_star": _breakpoint(coeffs)}
+    truth = {**coeffs, "P_star": spring_breakpoint(coeffs)}
     for seed in (1001, 1003):
         with pytest.warns(UserWarning, match=r"the breakpoint P\* = 30\d(\.\d+)? kPa is not "
                                              r"determined by these data \(95 % interval "):
@@ -109,7 +105,7 @@ def test_a_well_determined_breakpoint_keeps_the_straight_line_intervals():
     for key, value in zip(fit.estimates.names, fit.estimates.values, strict=True):
         low, high = fit.intervals[key]
         assert (high - value) / (value - low) == pytest.approx(1.0, abs=0.1), key
-    assert fit.intervals["P_star"][0] < _breakpoint(coeffs) < fit.intervals["P_star"][1]
+    assert fit.intervals["P_star"][0] < spring_breakpoint(coeffs) < fit.intervals["P_star"][1]
 
 
 def test_the_force_noise_is_estimated_over_the_degrees_of_freedom():
